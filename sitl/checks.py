@@ -1,0 +1,57 @@
+"""Input checks shared by the simulator's models: each raises ValueError naming the input."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def require_finite(name: str, value: float) -> float:
+    """Return ``value`` as float, or raise ValueError if it is not a finite number."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a finite number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    return v
+
+
+def require_positive(name: str, value: float) -> float:
+    v = require_finite(name, value)
+    if v <= 0.0:
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+    return v
+
+
+def require_non_negative(name: str, value: float) -> float:
+    v = require_finite(name, value)
+    if v < 0.0:
+        raise ValueError(f"{name} must be >= 0, got {value!r}")
+    return v
+
+
+def require_vector3(name: str, value: np.ndarray) -> np.ndarray:
+    """Return ``value`` as a finite float array of shape (3,), or raise ValueError."""
+    try:
+        v = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a finite 3-vector, got {value!r}") from None
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise ValueError(f"{name} must be a finite 3-vector, got {value!r}")
+    return v
+
+
+def require_latitude(name: str, lat_deg: float) -> float:
+    v = require_finite(name, lat_deg)
+    if not -90.0 <= v <= 90.0:
+        raise ValueError(f"{name} must be in [-90, 90] degrees, got {lat_deg!r}")
+    return v
+
+
+def require_longitude(name: str, lon_deg: float) -> float:
+    v = require_finite(name, lon_deg)
+    if not -180.0 <= v <= 180.0:
+        raise ValueError(f"{name} must be in [-180, 180] degrees, got {lon_deg!r}")
+    return v

@@ -1,0 +1,167 @@
+"""The quadrotor plant: one vehicle's state, advanced by fixed RK4 steps of the dynamics."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from flightstack.airframe import STANDARD_GRAVITY_MPS2, Airframe
+from flightstack.state import VehicleState
+from sitl import dynamics
+from sitl.clock import SimClock
+from sitl.errors import InvalidInput, SimulationDiverged
+
+_ZERO3 = np.zeros(3)
+_ZERO3.flags.writeable = False
+
+
+def max_time_step_s(airframe: Airframe) -> float:
+    """The largest step accepted: the fastest motor time constant, so RK4 stays accurate."""
+    return min(airframe.motor_time_constant_up_s, airframe.motor_time_constant_down_s)
+
+
+@njit(cache=True)
+def _first_bad(values, allow_negative):
+    """Index of the first non-finite (or negative, unless allowed) value, or -1."""
+    for i in range(values.shape[0]):
+        v = values[i]
+        if not math.isfinite(v) or (v < 0.0 and not allow_negative):
+            return i
+    return -1
+
+
+@njit(cache=True)
+def _inputs_ok(cmd, wind, force):
+    return _first_bad(cmd, False) < 0 and _first_bad(wind, True) < 0 and _first_bad(force, True) < 0
+
+
+def check_vector(name: str, values: np.ndarray, size: int, allow_negative: bool = True) -> None:
+    """Raise ``InvalidInput`` naming ``name`` unless ``values`` is ``size`` finite floats."""
+    if values.shape != (size,):
+        raise InvalidInput(f"{name} must have shape ({size},), got {values.shape}")
+    bad = _first_bad(values, allow_negative)
+    if bad >= 0:
+        rule = "finite" if allow_negative else "finite and >= 0"
+        raise InvalidInput(f"{name}[{bad}] must be {rule}, got {values[bad]}")
+
+
+def check_time_step(dt_s: float, airframe: Airframe) -> float:
+    limit = max_time_step_s(airframe)
+    if not (isinstance(dt_s, int | float) and math.isfinite(dt_s) and 0.0 < dt_s <= limit):
+        raise InvalidInput(
+            f"time step dt_s must be in (0, {limit}] s for airframe '{airframe.name}' "
+            f"(its fastest motor time constant), got {dt_s!r}"
+        )
+    return float(dt_s)
+
+
+def diverged_message(x: np.ndarray, bad: int, time_s: float, inputs: str) -> str:
+    name = dynamics.STATE_NAMES[bad - 1]
+    return (
+        f"state component '{name}' became {x[bad - 1]} at t={time_s:.6f} s "
+        f"after a step with {inputs}"
+    )
+
+
+class Plant:
+    """One quadrotor in simulation: ``step`` advances it by ``dt_s`` with inputs held.
+
+    Rotor speed commands (rad/s, PX4 motor order) must be finite and non-negative; commands
+    above the airframe's speed limit are clamped there (the motors saturate). Wind (m/s, NED)
+    acts through airspeed in the drag model; ``force_ext_ned_n`` is an extra force on the
+    centre of mass (the thesis gust 4.60).
+    """
+
+    def __init__(
+        self,
+        airframe: Airframe,
+        dt_s: float = 0.001,
+        state: np.ndarray | None = None,
+        gravity_mps2: float = STANDARD_GRAVITY_MPS2,
+        ground_effect: bool = True,
+    ) -> None:
+        self.airframe = airframe
+        self.clock = SimClock(check_time_step(dt_s, airframe))
+        self.params = dynamics.pack_params(airframe, gravity_mps2, ground_effect=ground_effect)
+        self._scratch = np.zeros((5, dynamics.STATE_SIZE))
+        self._x = np.zeros(dynamics.STATE_SIZE)
+        self._inputs = (np.zeros(dynamics.NUM_ROTORS), _ZERO3, _ZERO3)
+        self.reset(state)
+
+    @property
+    def dt_s(self) -> float:
+        return self.clock.dt_s
+
+    @property
+    def time_s(self) -> float:
+        return self.clock.time_s
+
+    @property
+    def x(self) -> np.ndarray:
+        """A copy of the flat state vector (layout in ``sitl.dynamics``)."""
+        return self._x.copy()
+
+    @property
+    def state(self) -> VehicleState:
+        x = self._x
+        return VehicleState(
+            x[dynamics.POS].copy(),
+            x[dynamics.VEL].copy(),
+            x[dynamics.QUAT].copy(),
+            x[dynamics.OMEGA].copy(),
+        )
+
+    @property
+    def rotor_speeds_radps(self) -> np.ndarray:
+        return self._x[dynamics.ROTORS].copy()
+
+    def reset(self, state: np.ndarray | None = None) -> None:
+        """Start again at ``state`` (default: at rest on the ground, rotors stopped)."""
+        if state is None:
+            state = np.zeros(dynamics.STATE_SIZE)
+            state[dynamics.QUAT] = (1.0, 0.0, 0.0, 0.0)
+        state = np.asarray(state, dtype=float)
+        check_vector("state", state, dynamics.STATE_SIZE)
+        norm = np.linalg.norm(state[dynamics.QUAT])
+        if not norm > 0.0:
+            raise InvalidInput("state quaternion must not be zero")
+        self._x[:] = state
+        self._x[dynamics.QUAT] /= norm
+        self.clock.reset()
+
+    def step(
+        self,
+        rotor_cmd_radps: np.ndarray,
+        wind_ned_mps: np.ndarray | None = None,
+        force_ext_ned_n: np.ndarray | None = None,
+    ) -> None:
+        cmd = np.asarray(rotor_cmd_radps, dtype=float)
+        wind = _ZERO3 if wind_ned_mps is None else np.asarray(wind_ned_mps, dtype=float)
+        force = _ZERO3 if force_ext_ned_n is None else np.asarray(force_ext_ned_n, dtype=float)
+        shapes_ok = cmd.shape == (dynamics.NUM_ROTORS,) and wind.shape == force.shape == (3,)
+        if not (shapes_ok and _inputs_ok(cmd, wind, force)):
+            check_vector("rotor_cmd_radps", cmd, dynamics.NUM_ROTORS, allow_negative=False)
+            check_vector("wind_ned_mps", wind, 3)
+            check_vector("force_ext_ned_n", force, 3)
+        bad = dynamics.rk4_step(self._x, cmd, wind, force, self.params, self.dt_s, self._scratch)
+        self.clock.advance()
+        self._inputs = (cmd, wind, force)
+        if bad:
+            raise SimulationDiverged(
+                diverged_message(
+                    self._x, bad, self.time_s, f"rotor_cmd_radps={cmd}, wind={wind}, force={force}"
+                )
+            )
+
+    def state_derivative(self) -> np.ndarray:
+        """ẋ at the current state under the last step's inputs."""
+        dx = np.zeros(dynamics.STATE_SIZE)
+        dynamics.derivative(self._x, *self._inputs, self.params, dx)
+        return dx
+
+    @property
+    def specific_force_frd_mps2(self) -> np.ndarray:
+        """What an ideal accelerometer reads now (m/s², FRD): about (0, 0, -g) at rest."""
+        return dynamics.specific_force_frd(self._x, self.state_derivative(), self.params)

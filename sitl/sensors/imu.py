@@ -1,0 +1,194 @@
+"""Six-axis IMU: accelerometer and gyroscope with white noise, bias instability, turn-on bias.
+
+Noise model of the Gazebo IMU plugin (``rotors_gazebo_imu_plugin``, PX4 sitl_gazebo), which
+follows the Kalibr IMU noise model (https://github.com/ethz-asl/kalibr/wiki/IMU-Noise-Model)
+with the bias as a first-order Gauss–Markov process:
+
+* white noise: continuous density ``σ_c`` (unit/√Hz) becomes a discrete standard deviation
+  ``σ_d = σ_c / √Δt = σ_c · √rate_hz`` per sample, as for an integrating sampler over the
+  nominal sample period. (RotorPy uses ``σ_c · √(f_s/2)`` instead, the band-limited
+  convention; it is √2 smaller. We follow Kalibr/Gazebo so the iris numbers mean the same.)
+* bias: ``b_{k+1} = φ b_k + σ_bd · n``, ``φ = exp(-Δt/τ)``,
+  ``σ_bd = σ_b · √(τ/2 · (1 - exp(-2Δt/τ)))`` (exact discretisation, Maybeck 4-114, as the
+  plugin does), with ``σ_b`` the bias random walk (unit/s/√Hz) and Δt the actual time since
+  the previous sample. For Δt ≪ τ this is a random walk: ``std(b(t)) ≈ σ_b √t``.
+* turn-on bias: a constant drawn once per run (per ``reset``) with standard deviation
+  ``*_turn_on_bias_sigma``. Gazebo's iris uses 0.0087 rad/s and 0.196 m/s²; the default
+  here is 0 so an IMU at rest reads -g within the white noise (use ``gazebo_iris()``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from flightstack.frames import rotate_world_to_body
+from flightstack.state import VehicleState
+from sitl.checks import require_non_negative, require_positive, require_vector3
+from sitl.sensors.sample_clock import SampleClock
+
+
+@dataclass(frozen=True)
+class ImuNoise:
+    """IMU noise parameters; defaults are the PX4 Gazebo-classic iris ``iris.sdf`` values.
+
+    Densities in unit/√Hz, random walks in unit/s/√Hz (= unit·√Hz / s), times in s.
+    """
+
+    gyro_noise_density_radps_rthz: float = 1.8665e-4
+    gyro_random_walk_radps2_rthz: float = 3.8785e-5
+    gyro_bias_correlation_time_s: float = 1000.0
+    gyro_turn_on_bias_sigma_radps: float = 0.0
+    accel_noise_density_mps2_rthz: float = 1.86e-3
+    accel_random_walk_mps3_rthz: float = 6.0e-3
+    accel_bias_correlation_time_s: float = 300.0
+    accel_turn_on_bias_sigma_mps2: float = 0.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            if f.name.endswith("_correlation_time_s"):
+                require_positive(f.name, getattr(self, f.name))
+            else:
+                require_non_negative(f.name, getattr(self, f.name))
+
+    @classmethod
+    def ideal(cls) -> ImuNoise:
+        """No noise and no bias: the IMU reads the truth."""
+        return cls(
+            gyro_noise_density_radps_rthz=0.0,
+            gyro_random_walk_radps2_rthz=0.0,
+            accel_noise_density_mps2_rthz=0.0,
+            accel_random_walk_mps3_rthz=0.0,
+        )
+
+    @classmethod
+    def gazebo_iris(cls) -> ImuNoise:
+        """All of ``iris.sdf``, including its turn-on bias (0.0087 rad/s, 0.196 m/s²)."""
+        return cls(gyro_turn_on_bias_sigma_radps=0.0087, accel_turn_on_bias_sigma_mps2=0.196)
+
+
+@dataclass(frozen=True)
+class ImuSample:
+    """One IMU reading in body FRD axes: specific force (m/s²) and angular rate (rad/s)."""
+
+    time_s: float
+    accel_frd_mps2: np.ndarray
+    gyro_frd_radps: np.ndarray
+
+
+class _BiasedWhiteNoise:
+    """Per-axis white noise plus Gauss–Markov bias plus turn-on bias (Gazebo IMU plugin)."""
+
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        density: float,
+        random_walk: float,
+        tau_s: float,
+        turn_on_sigma: float,
+        rate_hz: float,
+    ) -> None:
+        self._rng = rng
+        self._sigma_white = density * math.sqrt(rate_hz)  # σ_d = σ_c / √Δt_nominal
+        self._random_walk = random_walk
+        self._tau_s = tau_s
+        self._turn_on_sigma = turn_on_sigma
+        self.reset()
+
+    def reset(self) -> None:
+        self.bias = np.zeros(3)
+        # Drawn at the first sample, not here, so reset() consumes no random numbers.
+        self._turn_on: np.ndarray | None = None
+
+    def step(self, dt_s: float) -> np.ndarray:
+        if self._turn_on is None:
+            self._turn_on = self._turn_on_sigma * self._rng.standard_normal(3)
+        if dt_s > 0.0:
+            phi = math.exp(-dt_s / self._tau_s)
+            sigma_bd = self._random_walk * math.sqrt(
+                self._tau_s / 2.0 * -math.expm1(-2.0 * dt_s / self._tau_s)
+            )
+            self.bias = phi * self.bias + sigma_bd * self._rng.standard_normal(3)
+        white = self._sigma_white * self._rng.standard_normal(3)
+        return self.bias + self._turn_on + white
+
+
+class Imu:
+    """Accelerometer and gyroscope sampled at ``rate_hz`` (PX4 Gazebo IMU runs at 250 Hz)."""
+
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        noise: ImuNoise | None = None,
+        rate_hz: float = 250.0,
+    ) -> None:
+        self.noise = noise if noise is not None else ImuNoise()
+        self._clock = SampleClock(rate_hz)
+        self.rate_hz = self._clock.rate_hz
+        n = self.noise
+        # Gyro first, then accel: a fixed order keeps runs replayable from the seed.
+        self._gyro = _BiasedWhiteNoise(
+            rng,
+            n.gyro_noise_density_radps_rthz,
+            n.gyro_random_walk_radps2_rthz,
+            n.gyro_bias_correlation_time_s,
+            n.gyro_turn_on_bias_sigma_radps,
+            self.rate_hz,
+        )
+        self._accel = _BiasedWhiteNoise(
+            rng,
+            n.accel_noise_density_mps2_rthz,
+            n.accel_random_walk_mps3_rthz,
+            n.accel_bias_correlation_time_s,
+            n.accel_turn_on_bias_sigma_mps2,
+            self.rate_hz,
+        )
+
+    @property
+    def gyro_bias_frd_radps(self) -> np.ndarray:
+        """Current gyro bias-instability state (excluding the turn-on bias), for tests/logs."""
+        return self._gyro.bias.copy()
+
+    @property
+    def accel_bias_frd_mps2(self) -> np.ndarray:
+        return self._accel.bias.copy()
+
+    def reset(self) -> None:
+        self._clock.reset()
+        self._gyro.reset()
+        self._accel.reset()
+
+    def sample(
+        self,
+        time_s: float,
+        truth: VehicleState,
+        specific_force_frd_mps2: np.ndarray,
+    ) -> ImuSample | None:
+        """Reading at ``time_s`` if one is due, else None.
+
+        ``specific_force_frd_mps2`` is what an ideal accelerometer reads (the plant's
+        non-gravitational acceleration in body axes, about (0, 0, -9.81) at rest level).
+        """
+        f_true = require_vector3("specific_force_frd_mps2", specific_force_frd_mps2)
+        w_true = require_vector3("truth.omega_frd_radps", truth.omega_frd_radps)
+        dt = self._clock.tick(time_s)
+        if dt is None:
+            return None
+        gyro = w_true + self._gyro.step(dt)
+        accel = f_true + self._accel.step(dt)
+        return ImuSample(float(time_s), accel, gyro)
+
+
+def specific_force_frd(
+    accel_ned_mps2: np.ndarray, q_frd_to_ned: np.ndarray, gravity_mps2: float = 9.80665
+) -> np.ndarray:
+    """Specific force in FRD from the NED acceleration: ``R^T (a - g)``, g = (0, 0, +g).
+
+    A helper for callers (and tests) that have the kinematic acceleration rather than the
+    plant's specific force; at rest level it gives (0, 0, -g).
+    """
+    a = require_vector3("accel_ned_mps2", accel_ned_mps2)
+    q = np.asarray(q_frd_to_ned, dtype=float)
+    return rotate_world_to_body(q, a - np.array([0.0, 0.0, gravity_mps2]))
