@@ -17,6 +17,7 @@ from sitl.plant import Plant
 from sitl.wind import Wind
 
 HOVER_ALT_M = 5.0
+HELIX_SETTLE_S = 5.0  # the helix RMSE leaves out its first seconds of transient
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,7 @@ class DemoResult:
     log: FlightLog
     wall_s: float
     helix_start_s: float
+    wind_speed_mps: float
     plot_path: Path
     log_path: Path
 
@@ -55,11 +57,14 @@ class DemoResult:
             if reached.size
             else -1.0,
             "max_altitude_m": round(float(altitude.max()), 3),
-            "helix_rmse_m": round(log.position_rmse_m(after_s=self.helix_start_s + 5.0), 3),
+            "helix_rmse_m": round(
+                log.position_rmse_m(after_s=self.helix_start_s + HELIX_SETTLE_S), 3
+            ),
             "max_error_m": round(
                 float(log.position_error_m[log.time_s > self.helix_start_s].max()), 3
             ),
-            "mean_wind_mps": round(float(np.linalg.norm(log.wind_ned_mps.mean(axis=0))), 2),
+            "wind_speed_mps": self.wind_speed_mps,
+            "wind_flown_mean_mps": round(float(np.linalg.norm(log.wind_ned_mps.mean(axis=0))), 2),
             "plot": str(self.plot_path),
             "log": str(self.log_path),
         }
@@ -73,6 +78,12 @@ def run_demo(
     seed: int = 1,
     duration_s: float = 40.0,
 ) -> DemoResult:
+    reference = TakeoffThenHelix(helix_start_s=10.0)
+    shortest = reference.helix_start_s + HELIX_SETTLE_S
+    if not duration_s > shortest:
+        raise ValueError(
+            f"duration must exceed {shortest:g} s (the helix starts at 10 s), got {duration_s:g}"
+        )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     frame = load_airframe(airframe)
@@ -80,7 +91,6 @@ def run_demo(
     wind = Wind.from_config(
         wind_speed_mps, wind_from_deg, turbulence=wind_speed_mps > 0, gust=True, rng=rng
     )
-    reference = TakeoffThenHelix(helix_start_s=10.0)
     started = time.perf_counter()
     log = run_closed_loop(
         Plant(frame, dt_s=0.001), PdController(frame), reference, duration_s, wind
@@ -92,4 +102,4 @@ def run_demo(
     )
     plot_position(log, plot_path, title)
     log.save(log_path)
-    return DemoResult(log, wall, reference.helix_start_s, plot_path, log_path)
+    return DemoResult(log, wall, reference.helix_start_s, wind_speed_mps, plot_path, log_path)

@@ -5,6 +5,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from flightstack.airframe import STANDARD_GRAVITY_MPS2 as G
@@ -274,3 +276,21 @@ def test_batched_and_single_vehicle_steppers_agree_exactly(iris):
         for k in range(200):
             single.step(commands[k, i], winds[k, i])
         assert np.array_equal(single.x, batch.states[i])
+
+
+@settings(
+    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    st.lists(st.floats(0.0, 1.0), min_size=4, max_size=4),
+    st.tuples(*[st.floats(-15.0, 15.0)] * 3),
+)
+def test_any_valid_command_keeps_the_state_finite_and_unit(iris, throttle, wind):
+    """Whatever rotor speeds (0 to the limit) and wind: finite state, unit quaternion."""
+    plant = Plant(iris, state=d.hover_state(iris, (0, 0, -30)))
+    cmd = np.array(throttle) * iris.rotor_speed_max_radps
+    for _ in range(500):
+        plant.step(cmd, np.array(wind))
+    assert np.isfinite(plant.x).all()
+    assert abs(np.linalg.norm(plant.state.q_frd_to_ned) - 1) < 1e-12
+    assert plant.state.pos_ned_m[2] <= 0.0

@@ -29,7 +29,6 @@ from sitl.sensors import (
     isa_pressure_pa,
     isa_temperature_k,
     ned_to_geodetic,
-    specific_force_frd,
 )
 
 G = 9.80665
@@ -106,11 +105,17 @@ def test_imu_at_rest_reads_minus_g_within_noise():
     assert np.abs(gyro).max() < 6 * sigma_g + 0.001
 
 
-def test_specific_force_helper_at_rest_and_tilted():
-    assert np.allclose(specific_force_frd(np.zeros(3), np.array([1.0, 0, 0, 0])), REST_FORCE)
-    q = quat_from_euler(0.0, math.radians(90.0), 0.0)  # nose up: specific force along +x
-    f = specific_force_frd(np.zeros(3), q)
-    assert np.allclose(f, [G, 0.0, 0.0], atol=1e-9)
+def test_plant_specific_force_at_rest_and_tilted_in_free_fall(iris):
+    """The accelerometer's input: -g at rest on the ground, nothing in free fall at any attitude."""
+    from sitl.plant import Plant
+
+    plant = Plant(iris)
+    assert np.allclose(plant.specific_force_frd_mps2, REST_FORCE)
+    x = plant.x
+    x[2] = -50.0
+    x[6:10] = quat_from_euler(0.0, math.radians(90.0), 0.0)
+    plant.reset(x)
+    assert np.allclose(plant.specific_force_frd_mps2, [0.0, 0.0, 0.0], atol=1e-9)  # falling
 
 
 @pytest.mark.parametrize("rate_hz", [100.0, 250.0])

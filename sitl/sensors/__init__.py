@@ -22,7 +22,7 @@ from sitl.sensors.baro import (
 )
 from sitl.sensors.geodetic import DEFAULT_HOME, Home, geodetic_to_ned, ned_to_geodetic
 from sitl.sensors.gps import Gps, GpsFix, GpsNoise
-from sitl.sensors.imu import Imu, ImuNoise, ImuSample, specific_force_frd
+from sitl.sensors.imu import Imu, ImuNoise, ImuSample
 from sitl.sensors.mag import (
     DEFAULT_FIELD_NED_GA,
     Magnetometer,
@@ -57,7 +57,6 @@ __all__ = [
     "isa_pressure_pa",
     "isa_temperature_k",
     "ned_to_geodetic",
-    "specific_force_frd",
 ]
 
 

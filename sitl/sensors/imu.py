@@ -24,7 +24,6 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from flightstack.frames import rotate_world_to_body
 from flightstack.state import VehicleState
 from sitl.checks import require_non_negative, require_positive, require_vector3
 from sitl.sensors.sample_clock import SampleClock
@@ -179,16 +178,3 @@ class Imu:
         gyro = w_true + self._gyro.step(dt)
         accel = f_true + self._accel.step(dt)
         return ImuSample(float(time_s), accel, gyro)
-
-
-def specific_force_frd(
-    accel_ned_mps2: np.ndarray, q_frd_to_ned: np.ndarray, gravity_mps2: float = 9.80665
-) -> np.ndarray:
-    """Specific force in FRD from the NED acceleration: ``R^T (a - g)``, g = (0, 0, +g).
-
-    A helper for callers (and tests) that have the kinematic acceleration rather than the
-    plant's specific force; at rest level it gives (0, 0, -g).
-    """
-    a = require_vector3("accel_ned_mps2", accel_ned_mps2)
-    q = np.asarray(q_frd_to_ned, dtype=float)
-    return rotate_world_to_body(q, a - np.array([0.0, 0.0, gravity_mps2]))

@@ -1,0 +1,67 @@
+"""The command lines as a user runs them: real processes, real files, exit codes."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run(*args, cwd=ROOT):
+    return subprocess.run(
+        [sys.executable, *args], cwd=cwd, capture_output=True, text=True, timeout=300
+    )
+
+
+def test_demo_flies_and_writes_a_plot_and_a_log(tmp_path):
+    out = tmp_path / "demo"
+    result = run("-m", "flightstack", "demo", "--out", str(out), "--duration", "16", "--json")
+    assert result.returncode == 0, result.stderr
+    figures = json.loads(result.stdout.strip().splitlines()[-1])
+    assert figures["sim_time_s"] > 15.9
+    assert 4.5 < figures["max_altitude_m"] < 6.5
+    assert 0 < figures["takeoff_time_to_95pct_s"] < 6
+    assert figures["helix_rmse_m"] < 1.5
+    assert (out / "position.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "flight_log.npz").stat().st_size > 1000
+
+
+def test_demo_summary_is_readable_without_json(tmp_path):
+    result = run(
+        "-m", "flightstack", "demo", "--out", str(tmp_path), "--duration", "16", "--wind", "0"
+    )
+    assert result.returncode == 0, result.stderr
+    assert "helix tracking RMSE" in result.stdout
+
+
+def test_demo_refuses_bad_options(tmp_path):
+    result = run("-m", "flightstack", "demo", "--out", str(tmp_path), "--duration", "-1")
+    assert result.returncode == 2 and "must be > 0" in result.stderr
+    result = run("-m", "flightstack", "demo", "--out", str(tmp_path), "--duration", "12")
+    assert result.returncode == 1 and "duration must exceed 15 s" in result.stderr
+    result = run("-m", "flightstack", "demo", "--out", str(tmp_path), "--airframe", "nope")
+    assert result.returncode == 1 and "neither a file nor a built-in airframe" in result.stderr
+
+
+def test_sitl_airframe_validates_files(tmp_path):
+    good = run("-m", "sitl", "airframe", "x500", "--json")
+    assert good.returncode == 0
+    assert json.loads(good.stdout)["thrust_to_weight"] > 1.5
+    bad = tmp_path / "bad.toml"
+    bad.write_text(
+        (ROOT / "flightstack/airframes/iris.toml").read_text().replace("mass_kg = 1.5", "")
+    )
+    result = run("-m", "sitl", "airframe", str(bad))
+    assert result.returncode == 1
+    assert "field 'mass_kg' is missing" in result.stderr
+
+
+def test_bench_prints_its_figures_as_json():
+    result = run(
+        "tools/bench_sitl.py", "--steps", "3000", "--batch-steps", "3", "--rotorpy-steps", "20"
+    )
+    assert result.returncode == 0, result.stderr
+    figures = json.loads(result.stdout.strip().splitlines()[-1])
+    assert figures["rtf_1khz"] > 1  # an order of magnitude only: timing is the benchmark's job
+    assert figures["batched_steps_per_s"] > 1000
