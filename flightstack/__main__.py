@@ -27,8 +27,8 @@ def _demo(args: argparse.Namespace) -> int:
     )
     print(
         f"  helix tracking RMSE {summary['helix_rmse_m']} m, max error {summary['max_error_m']} m "
-        f"(wind {summary['wind_speed_mps']} m/s with turbulence, {summary['wind_flown_mean_mps']} m/s "
-        "on average along the flight; placeholder PD controller)"
+        f"(wind {summary['wind_speed_mps']} m/s with turbulence, "
+        f"{summary['wind_flown_mean_mps']} m/s on average along the flight; PD controller)"
     )
     print(f"  plot: {summary['plot']}\n  log:  {summary['log']}")
     return 0

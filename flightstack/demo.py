@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from flightstack.airframe import load_airframe
-from flightstack.controllers.pd import PdController
+from flightstack.controllers.pd import pd_controller
 from flightstack.plots import plot_position
 from flightstack.reference import Helix, Hover, Setpoint
 from sitl.closed_loop import FlightLog, run_closed_loop
@@ -93,7 +93,7 @@ def run_demo(
     )
     started = time.perf_counter()
     log = run_closed_loop(
-        Plant(frame, dt_s=0.001), PdController(frame), reference, duration_s, wind
+        Plant(frame, dt_s=0.001), pd_controller(frame), reference, duration_s, wind
     )
     wall = time.perf_counter() - started
     plot_path, log_path = out / "position.png", out / "flight_log.npz"

@@ -20,6 +20,7 @@ class Setpoint:
     pos_ned_m: np.ndarray
     vel_ned_mps: np.ndarray = field(default_factory=_zero3)
     acc_ned_mps2: np.ndarray = field(default_factory=_zero3)
+    jerk_ned_mps3: np.ndarray = field(default_factory=_zero3)
     yaw_rad: float = 0.0
     yaw_rate_radps: float = 0.0
 

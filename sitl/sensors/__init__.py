@@ -7,27 +7,24 @@ afresh. Randomness comes only from the injected ``numpy.random.Generator``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from flightstack.geodetic import DEFAULT_HOME, Home, geodetic_to_ned, ned_to_geodetic
+from flightstack.measurements import BaroSample, GpsFix, ImuSample, MagSample, SensorReadings
 from flightstack.state import VehicleState
 from sitl.sensors.baro import (
     Baro,
     BaroNoise,
-    BaroSample,
     isa_altitude_m,
     isa_pressure_pa,
     isa_temperature_k,
 )
-from sitl.sensors.geodetic import DEFAULT_HOME, Home, geodetic_to_ned, ned_to_geodetic
-from sitl.sensors.gps import Gps, GpsFix, GpsNoise
-from sitl.sensors.imu import Imu, ImuNoise, ImuSample
+from sitl.sensors.gps import Gps, GpsNoise
+from sitl.sensors.imu import Imu, ImuNoise
 from sitl.sensors.mag import (
     DEFAULT_FIELD_NED_GA,
     Magnetometer,
     MagNoise,
-    MagSample,
     earth_field_ned_ga,
 )
 from sitl.sensors.sample_clock import SampleClock
@@ -58,16 +55,6 @@ __all__ = [
     "isa_temperature_k",
     "ned_to_geodetic",
 ]
-
-
-@dataclass(frozen=True)
-class SensorReadings:
-    """The samples due at one instant; None for a sensor that had nothing due."""
-
-    imu: ImuSample | None
-    gps: GpsFix | None
-    baro: BaroSample | None
-    mag: MagSample | None
 
 
 class SensorSuite:

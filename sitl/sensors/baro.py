@@ -19,9 +19,15 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from flightstack.checks import (
+    require_finite,
+    require_non_negative,
+    require_positive,
+    require_vector3,
+)
+from flightstack.geodetic import DEFAULT_HOME, Home
+from flightstack.measurements import BaroSample
 from flightstack.state import VehicleState
-from sitl.checks import require_finite, require_non_negative, require_positive, require_vector3
-from sitl.sensors.geodetic import DEFAULT_HOME, Home
 from sitl.sensors.sample_clock import SampleClock
 
 ISA_P0_PA = 101325.0
@@ -82,16 +88,6 @@ class BaroNoise:
     @classmethod
     def ideal(cls) -> BaroNoise:
         return cls(pressure_std_pa=0.0, drift_std_pa=0.0)
-
-
-@dataclass(frozen=True)
-class BaroSample:
-    """Static pressure (Pa), air temperature (°C) and pressure altitude (m, ISA, AMSL)."""
-
-    time_s: float
-    pressure_pa: float
-    temperature_c: float
-    pressure_alt_m: float
 
 
 class Baro:

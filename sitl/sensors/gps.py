@@ -26,9 +26,10 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from flightstack.checks import require_non_negative, require_positive, require_vector3
+from flightstack.geodetic import DEFAULT_HOME, Home, ned_to_geodetic
+from flightstack.measurements import GpsFix
 from flightstack.state import VehicleState
-from sitl.checks import require_non_negative, require_positive, require_vector3
-from sitl.sensors.geodetic import DEFAULT_HOME, Home, ned_to_geodetic
 from sitl.sensors.sample_clock import SampleClock
 
 #: GPS_FIX_TYPE values from MAVLink common.xml.
@@ -112,21 +113,6 @@ class GpsNoise:
     def ideal(cls) -> GpsNoise:
         """No error: the fix is the (delayed) truth."""
         return cls(0.0, 0.0, 0.0, 0.0, 60.0, 0.0, 0.0, FIX_TYPE_RTK_FIXED, 20)
-
-
-@dataclass(frozen=True)
-class GpsFix:
-    """One GNSS fix: WGS-84 lat/lon (deg), altitude AMSL (m), NED velocity (m/s)."""
-
-    time_s: float
-    lat_deg: float
-    lon_deg: float
-    alt_m: float
-    vel_ned_mps: np.ndarray
-    eph_m: float
-    epv_m: float
-    fix_type: int
-    satellites_visible: int
 
 
 class Gps:

@@ -24,8 +24,9 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from flightstack.checks import require_non_negative, require_positive, require_vector3
+from flightstack.measurements import ImuSample
 from flightstack.state import VehicleState
-from sitl.checks import require_non_negative, require_positive, require_vector3
 from sitl.sensors.sample_clock import SampleClock
 
 
@@ -66,15 +67,6 @@ class ImuNoise:
     def gazebo_iris(cls) -> ImuNoise:
         """All of ``iris.sdf``, including its turn-on bias (0.0087 rad/s, 0.196 m/s²)."""
         return cls(gyro_turn_on_bias_sigma_radps=0.0087, accel_turn_on_bias_sigma_mps2=0.196)
-
-
-@dataclass(frozen=True)
-class ImuSample:
-    """One IMU reading in body FRD axes: specific force (m/s²) and angular rate (rad/s)."""
-
-    time_s: float
-    accel_frd_mps2: np.ndarray
-    gyro_frd_radps: np.ndarray
 
 
 class _BiasedWhiteNoise:

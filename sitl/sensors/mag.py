@@ -19,10 +19,16 @@ from dataclasses import dataclass
 import numpy as np
 from pygeomag import GeoMag
 
+from flightstack.checks import (
+    require_finite,
+    require_non_negative,
+    require_positive,
+    require_vector3,
+)
 from flightstack.frames import rotate_world_to_body
+from flightstack.geodetic import DEFAULT_HOME, Home
+from flightstack.measurements import MagSample
 from flightstack.state import VehicleState
-from sitl.checks import require_finite, require_non_negative, require_positive, require_vector3
-from sitl.sensors.geodetic import DEFAULT_HOME, Home
 from sitl.sensors.sample_clock import SampleClock
 
 NT_PER_GAUSS = 1.0e5
@@ -65,14 +71,6 @@ class MagNoise:
     @classmethod
     def ideal(cls) -> MagNoise:
         return cls(noise_density_ga_rthz=0.0, bias_random_walk_ga_rthz_per_s=0.0)
-
-
-@dataclass(frozen=True)
-class MagSample:
-    """Magnetic field in body FRD axes (Gauss)."""
-
-    time_s: float
-    field_frd_ga: np.ndarray
 
 
 class Magnetometer:

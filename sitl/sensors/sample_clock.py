@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from sitl.checks import require_finite, require_positive
+from flightstack.checks import require_finite, require_positive
 
 
 class SampleClock:

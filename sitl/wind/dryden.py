@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sitl.checks import require_finite, require_non_negative, require_positive
+from flightstack.checks import require_finite, require_non_negative, require_positive
 
 FT_M = 0.3048
 """Metres per international foot."""

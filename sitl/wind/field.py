@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sitl.checks import require_finite
+from flightstack.checks import require_finite
 from sitl.wind.dryden import FT_M, DrydenTurbulence
 from sitl.wind.gust import ThesisGust
 

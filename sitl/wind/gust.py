@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from sitl.checks import require_finite
+from flightstack.checks import require_finite
 
 _MAX_SKIPPED = 1 << 20  # cap on discarded draws after a huge time jump (memory, not semantics)
 _INDEX_EPS = 1e-9  # so t = k·dt accumulated in floating point lands in the intended sample

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import pymap3d
 
-from sitl.checks import require_finite, require_latitude, require_longitude, require_vector3
+from flightstack.checks import require_finite, require_latitude, require_longitude, require_vector3
 
 
 @dataclass(frozen=True)
