@@ -11,7 +11,7 @@ import numpy as np
 from flightstack.airframe import load_airframe
 from flightstack.controllers.pd import pd_controller
 from flightstack.plots import plot_position
-from flightstack.reference import Helix, Hover, Setpoint
+from flightstack.reference import Helix, Hover, Sequenced
 from sitl.closed_loop import FlightLog, run_closed_loop
 from sitl.plant import Plant
 from sitl.wind import Wind
@@ -20,20 +20,14 @@ HOVER_ALT_M = 5.0
 HELIX_SETTLE_S = 5.0  # the helix RMSE leaves out its first seconds of transient
 
 
-@dataclass(frozen=True)
-class TakeoffThenHelix:
-    """Hold ``HOVER_ALT_M`` above the start until ``helix_start_s``, then fly a helix."""
+HELIX_START_S = 10.0
 
-    helix_start_s: float
 
-    def __call__(self, time_s: float) -> Setpoint:
-        start = (0.0, 0.0, -HOVER_ALT_M)
-        if time_s < self.helix_start_s:
-            return Hover(start)(time_s)
-        helix = Helix(
-            (-3.0, 0.0, -HOVER_ALT_M), radius_m=3.0, period_s=20.0, start_s=self.helix_start_s
-        )
-        return helix(time_s)
+def takeoff_then_helix() -> Sequenced:
+    """Climb to ``HOVER_ALT_M`` and hold until ``HELIX_START_S``, then fly a climbing helix."""
+    start = (0.0, 0.0, -HOVER_ALT_M)
+    helix = Helix((-3.0, 0.0, -HOVER_ALT_M), radius_m=3.0, period_s=20.0, start_s=HELIX_START_S)
+    return Sequenced([0.0, HELIX_START_S], [Hover(start), helix])
 
 
 @dataclass(frozen=True)
@@ -78,8 +72,8 @@ def run_demo(
     seed: int = 1,
     duration_s: float = 40.0,
 ) -> DemoResult:
-    reference = TakeoffThenHelix(helix_start_s=10.0)
-    shortest = reference.helix_start_s + HELIX_SETTLE_S
+    reference = takeoff_then_helix()
+    shortest = HELIX_START_S + HELIX_SETTLE_S
     if not duration_s > shortest:
         raise ValueError(
             f"duration must exceed {shortest:g} s (the helix starts at 10 s), got {duration_s:g}"
@@ -102,4 +96,4 @@ def run_demo(
     )
     plot_position(log, plot_path, title)
     log.save(log_path)
-    return DemoResult(log, wall, reference.helix_start_s, wind_speed_mps, plot_path, log_path)
+    return DemoResult(log, wall, HELIX_START_S, wind_speed_mps, plot_path, log_path)

@@ -121,6 +121,11 @@ class Cascade:
         self.fault: str | None = None
 
     @property
+    def target(self) -> AttitudeTarget | None:
+        """The attitude target of the last position update (None before the first)."""
+        return self._target
+
+    @property
     def diagnostics(self) -> dict[str, float | np.ndarray]:
         merged: dict[str, float | np.ndarray] = {}
         for loop in (self.position, self.attitude):
