@@ -34,6 +34,10 @@ class Home:
 #: Near Dire Dawa, Ethiopia: desert-locust breeding and survey country (FAO DLIS).
 DEFAULT_HOME = Home(lat_deg=9.6, lon_deg=41.85, alt_m=1200.0)
 
+#: The earth's magnetic field at ``DEFAULT_HOME`` (WMM-2025, epoch 2026.0), NED, Gauss:
+#: declination +1.76°, inclination +5.63°, 36315 nT (near the dip equator).
+DEFAULT_FIELD_NED_GA = np.array([0.36123, 0.01108, 0.03562])
+
 
 def ned_to_geodetic(pos_ned_m: np.ndarray, home: Home = DEFAULT_HOME) -> tuple[float, float, float]:
     """Local NED position (m) around ``home`` to ``(lat_deg, lon_deg, alt_m)`` (alt AMSL)."""

@@ -15,7 +15,7 @@ from typing import Protocol
 import numpy as np
 
 from flightstack.controllers import Controller
-from flightstack.measurements import SensorReadings
+from flightstack.estimation import StateEstimator
 from flightstack.reference import Reference
 from flightstack.state import VehicleState
 from sitl import dynamics
@@ -31,13 +31,6 @@ class Observer(Protocol):
     def observe(self, plant: Plant) -> VehicleState:
         """The state estimate the controller gets, called once per physics step."""
         ...
-
-
-class StateEstimator(Protocol):
-    def update(self, readings: SensorReadings) -> None: ...
-
-    @property
-    def state(self) -> VehicleState: ...
 
 
 class TrueState:

@@ -17,11 +17,12 @@ import numpy as np
 from flightstack import metrics
 from flightstack.airframe import Airframe
 from flightstack.controllers import Controller
+from flightstack.estimation import ChannelKalman, Ekf, RawMeasurements, StateEstimator
 from flightstack.frames import quat_to_euler
 from flightstack.reference import BowTie, Helix, Reference, Step
 from flightstack.state import VehicleState
 from sitl import dynamics
-from sitl.closed_loop import FlightLog, Observer, SensorObserver, StateEstimator, run_closed_loop
+from sitl.closed_loop import FlightLog, Observer, SensorObserver, run_closed_loop
 from sitl.plant import Plant
 from sitl.sensors import GpsNoise, SensorSuite
 from sitl.wind import Wind
@@ -70,6 +71,30 @@ THESIS_SCENARIOS: dict[str, Scenario] = {
 }
 
 EstimatorFactory = Callable[[Airframe, SensorSuite, VehicleState], StateEstimator]
+
+
+def navigation_filter(airframe: Airframe, sensors: SensorSuite, initial: VehicleState) -> Ekf:
+    """The product's error-state EKF, initialising itself from the first readings."""
+    return Ekf(sensors.home, sensors.mag.field_ned_ga)
+
+
+def raw_measurements(
+    airframe: Airframe, sensors: SensorSuite, initial: VehicleState
+) -> RawMeasurements:
+    """No filter: the state straight from the latest samples (the thesis's "without KF")."""
+    return RawMeasurements(sensors.home, sensors.mag.field_ned_ga)
+
+
+def channel_kalman(
+    airframe: Airframe, sensors: SensorSuite, initial: VehicleState
+) -> ChannelKalman:
+    """The thesis's per-channel attitude Kalman filters (4.59) on the raw measurements."""
+    return ChannelKalman(
+        airframe,
+        dt_s=1.0 / sensors.imu.rate_hz,
+        home=sensors.home,
+        field_ned_ga=sensors.mag.field_ned_ga,
+    )
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from flightstack.geodetic import DEFAULT_HOME, Home, geodetic_to_ned, ned_to_geodetic
+from flightstack.geodetic import (
+    DEFAULT_FIELD_NED_GA,
+    DEFAULT_HOME,
+    Home,
+    geodetic_to_ned,
+    ned_to_geodetic,
+)
 from flightstack.measurements import BaroSample, GpsFix, ImuSample, MagSample, SensorReadings
 from flightstack.state import VehicleState
 from sitl.sensors.baro import (
@@ -22,7 +28,6 @@ from sitl.sensors.baro import (
 from sitl.sensors.gps import Gps, GpsNoise
 from sitl.sensors.imu import Imu, ImuNoise
 from sitl.sensors.mag import (
-    DEFAULT_FIELD_NED_GA,
     Magnetometer,
     MagNoise,
     earth_field_ned_ga,

@@ -33,8 +33,6 @@ from sitl.sensors.sample_clock import SampleClock
 
 NT_PER_GAUSS = 1.0e5
 
-#: WMM-2025 at DEFAULT_HOME, epoch 2026.0, in Gauss (see the module docstring).
-DEFAULT_FIELD_NED_GA = np.array([0.36123, 0.01108, 0.03562])
 DEFAULT_FIELD_EPOCH_YEAR = 2026.0
 
 

@@ -1,0 +1,538 @@
+"""Error-state (multiplicative) EKF: the full-state estimator the product flies with.
+
+Nominal state: position NED ``p``, velocity NED ``v``, attitude ``q_frd_to_ned``, gyro bias
+``b_g`` (FRD), accelerometer bias ``b_a`` (FRD) and barometer offset ``b_baro`` (m). The
+filter's error state (16) is ``[δp, δv, δθ, δb_g, δb_a, δb_baro]`` with the attitude error
+local to the body, ``q_true = q ⊗ Exp(δθ)`` (Solà, "Quaternion kinematics for the
+error-state Kalman filter", 2017, §5 and §7: the equations cited below as Solà 5.x/7.x).
+
+Prediction runs once per IMU sample (strapdown with specific force and gravity, Solà 5.4);
+GNSS position and velocity, barometric height and magnetometer heading (or the 3-axis
+field) correct it. Each measurement group is gated at 5σ per component, as PX4 EKF2's
+innovation gates (EKF2_*_GATE = 5); a GNSS position rejected for ``gps_reset_timeout_s``
+resets position and velocity to the fix, and a heading rejected that long resets the yaw, as
+EKF2 does after its aiding timeout. What EKF2 has and this filter does not: the delayed
+fusion horizon (GNSS latency is not compensated), mag bias and earth-field states, wind.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flightstack.airframe import STANDARD_GRAVITY_MPS2
+from flightstack.estimation.raw import (
+    RawMeasurements,
+    finite_array,
+    finite_gps,
+    triad_attitude,
+)
+from flightstack.frames import quat_from_axis_angle, quat_multiply, quat_to_dcm
+from flightstack.geodetic import DEFAULT_FIELD_NED_GA, DEFAULT_HOME, Home, geodetic_to_ned
+from flightstack.measurements import BaroSample, GpsFix, ImuSample, MagSample, SensorReadings
+from flightstack.state import VehicleState
+
+# Error-state layout.
+P_, V_, TH, BG, BA = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
+BB = 15
+N_ERR = 16
+ERROR_STATE_NAMES = (
+    "pos_n", "pos_e", "pos_d", "vel_n", "vel_e", "vel_d", "theta_x", "theta_y", "theta_z",
+    "gyro_bias_x", "gyro_bias_y", "gyro_bias_z", "accel_bias_x", "accel_bias_y",
+    "accel_bias_z", "baro_bias",
+)  # fmt: skip
+
+_GRAVITY_NED = np.array([0.0, 0.0, STANDARD_GRAVITY_MPS2])
+_EYE = np.eye(N_ERR)
+_MAX_PREDICT_STEP_S = 0.02  # longer IMU gaps are integrated in steps, so F stays first-order
+_FIX_TYPE_3D = 3
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _quat_exp(rotvec: np.ndarray) -> np.ndarray:
+    """Quaternion of the rotation vector ``rotvec`` (Solà 101)."""
+    angle = math.sqrt(float(rotvec @ rotvec))
+    if angle < 1e-12:
+        return np.array([1.0, 0.5 * rotvec[0], 0.5 * rotvec[1], 0.5 * rotvec[2]])
+    return quat_from_axis_angle(rotvec, angle)
+
+
+def _wrap_pi(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@dataclass(frozen=True)
+class EkfParams:
+    """Noise and gating parameters (1σ). Defaults match the project's simulated sensors.
+
+    Process noises are continuous densities: the discrete covariance over a step ``dt`` is
+    ``density² · dt`` (the IMU white noise of ``sitl.sensors.imu`` integrates to exactly
+    that). ``px4()`` gives PX4 EKF2's defaults (ekf2_params.c), which are several times
+    larger to cover vibration and model error on a real airframe.
+    """
+
+    gyro_noise_radps_rthz: float = 2.0e-4  # sim: 1.8665e-4 (Gazebo iris)
+    accel_noise_mps2_rthz: float = 2.0e-3  # sim: 1.86e-3
+    gyro_bias_walk_radps2_rthz: float = 4.0e-5  # sim: 3.8785e-5
+    accel_bias_walk_mps3_rthz: float = 6.0e-3  # sim: 6e-3 (Gauss–Markov, τ 300 s)
+    baro_bias_walk_mps_rthz: float = 0.03  # sim: 5 Pa, τ 600 s → 0.29 Pa/√s ≈ 0.027 m/√s
+    gps_vel_std_mps: float = 0.1  # GpsFix carries no speed accuracy; per horizontal axis
+    gps_vel_vertical_std_mps: float = 0.15
+    gps_pos_std_floor_m: float = 0.01  # lower bound on eph/epv used as noise
+    baro_std_m: float = 0.15  # sim: 1 Pa ≈ 0.094 m at 1200 m AMSL
+    mag_std_ga: float = 5.0e-3  # per axis; sim: 0.4 mG/√Hz at 100 Hz = 4 mG
+    mag_mode: str = "heading"  # "heading" (tilt-compensated yaw) or "3axis"
+    gate_sigma: float = 5.0  # EKF2_GPS_P_GATE etc.
+    gps_max_eph_m: float = 3.0  # EKF2_REQ_EPH
+    gps_max_epv_m: float = 5.0  # EKF2_REQ_EPV
+    gps_reset_timeout_s: float = 5.0
+    heading_reset_timeout_s: float = 5.0
+    max_measurement_lag_s: float = 0.05  # aiding samples this far from the IMU time are dropped
+    init_tilt_std_rad: float = 0.05
+    init_yaw_std_rad: float = 0.2
+    init_gyro_bias_std_radps: float = 0.02  # sim turn-on bias 0.0087 (gazebo_iris)
+    init_accel_bias_std_mps2: float = 0.2  # EKF2_ABIAS_INIT; sim turn-on 0.196
+    init_vel_std_mps: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name, value in self.__dict__.items():
+            if name == "mag_mode":
+                if value not in ("heading", "3axis"):
+                    raise ValueError(f"mag_mode must be 'heading' or '3axis', got {value!r}")
+            elif not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+
+    @classmethod
+    def px4(cls) -> EkfParams:
+        """PX4 EKF2 defaults, converted to densities at its 10 ms prediction period."""
+        root_dt = math.sqrt(0.01)  # EKF2_PREDICT_US = 10 ms
+        return cls(
+            gyro_noise_radps_rthz=0.015 * root_dt,  # EKF2_GYR_NOISE
+            accel_noise_mps2_rthz=0.35 * root_dt,  # EKF2_ACC_NOISE
+            gyro_bias_walk_radps2_rthz=1.0e-3,  # EKF2_GYR_B_NOISE
+            accel_bias_walk_mps3_rthz=3.0e-3,  # EKF2_ACC_B_NOISE
+            gps_vel_std_mps=0.3,  # EKF2_GPS_V_NOISE
+            gps_vel_vertical_std_mps=0.3,
+            gps_pos_std_floor_m=0.5,  # EKF2_GPS_P_NOISE
+            baro_std_m=3.5,  # EKF2_BARO_NOISE
+            mag_std_ga=0.05,  # EKF2_MAG_NOISE
+        )
+
+
+@dataclass
+class _Stats:
+    accepted: dict[str, int] = field(default_factory=dict)
+    rejected_bad: dict[str, int] = field(default_factory=dict)  # non-finite or invalid
+    rejected_stale: dict[str, int] = field(default_factory=dict)  # out of order or too old
+    rejected_gate: dict[str, int] = field(default_factory=dict)  # failed the innovation gate
+    resets: dict[str, int] = field(default_factory=dict)
+
+    @classmethod
+    def new(cls) -> _Stats:
+        names = ("imu", "gps", "baro", "mag")
+        return cls(*({n: 0 for n in names} for _ in range(5)))
+
+
+class Ekf:
+    """Error-state EKF (see the module docstring). A ``StateEstimator``.
+
+    ``update(readings)`` predicts with the IMU sample (if any) and then fuses the GNSS,
+    barometer and magnetometer samples at the filter time. Bad input is skipped, never
+    raised: a sample with a non-finite value is dropped (``stats.rejected_bad``), as is one
+    older than the last accepted from its sensor or more than ``max_measurement_lag_s`` from
+    the filter time (``stats.rejected_stale``). Until initialised (the first IMU, mag and
+    GNSS samples, or ``initialize``), ``state`` is the raw measurements' state.
+    """
+
+    def __init__(
+        self,
+        home: Home = DEFAULT_HOME,
+        field_ned_ga: np.ndarray = DEFAULT_FIELD_NED_GA,
+        params: EkfParams | None = None,
+    ) -> None:
+        self.home = home
+        field_ned = finite_array(field_ned_ga, 3)
+        if field_ned is None or not np.linalg.norm(field_ned[:2]) > 0.0:
+            raise ValueError(
+                f"field_ned_ga must be a finite 3-vector with a horizontal part, "
+                f"got {field_ned_ga!r}"
+            )
+        self.field_ned_ga = field_ned.copy()
+        self.declination_rad = math.atan2(field_ned[1], field_ned[0])
+        self.params = params or EkfParams()
+        self._raw = RawMeasurements(home, self.field_ned_ga)
+        self.reset()
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def reset(self) -> None:
+        """Forget everything: uninitialised, waiting for the first samples."""
+        self._raw.reset()
+        self.initialised = False
+        self.time_s: float | None = None
+        self.pos_ned_m = np.zeros(3)
+        self.vel_ned_mps = np.zeros(3)
+        self.q_frd_to_ned = np.array([1.0, 0.0, 0.0, 0.0])
+        self.gyro_bias_frd_radps = np.zeros(3)
+        self.accel_bias_frd_mps2 = np.zeros(3)
+        self.baro_bias_m = 0.0
+        self._baro_bias_known = False
+        self.P = np.eye(N_ERR)
+        self._F = np.eye(N_ERR)
+        self._q_diag = np.zeros(N_ERR)
+        self._last_gyro: np.ndarray | None = None
+        self._last_accel: np.ndarray | None = None
+        self._last_time = {"imu": -math.inf, "gps": -math.inf, "baro": -math.inf, "mag": -math.inf}
+        self._first_reject_s: dict[str, float | None] = {"gps": None, "mag": None}
+        self._last_gps: GpsFix | None = None
+        self._last_mag: np.ndarray | None = None
+        self.stats = _Stats.new()
+        #: Last normalised innovation squared per component, per sensor (EKF2 test ratio × 25).
+        self.innovation_test: dict[str, np.ndarray] = {}
+
+    def initialize(
+        self,
+        state: VehicleState,
+        time_s: float,
+        gyro_bias_frd_radps: np.ndarray | None = None,
+        accel_bias_frd_mps2: np.ndarray | None = None,
+        covariance: np.ndarray | None = None,
+        pos_std_m: float = 10.0,
+    ) -> None:
+        """Start from a given state; the covariance defaults to the params' initial σ."""
+        q = finite_array(state.q_frd_to_ned, 4)
+        values = (state.pos_ned_m, state.vel_ned_mps)
+        if (
+            q is None
+            or not np.linalg.norm(q) > 0
+            or any(finite_array(v, 3) is None for v in values)
+        ):
+            raise ValueError(f"initial state must be finite, got {state!r}")
+        self.pos_ned_m = np.asarray(state.pos_ned_m, dtype=float).copy()
+        self.vel_ned_mps = np.asarray(state.vel_ned_mps, dtype=float).copy()
+        self.q_frd_to_ned = q / np.linalg.norm(q)
+        self.gyro_bias_frd_radps = (
+            np.zeros(3) if gyro_bias_frd_radps is None else np.array(gyro_bias_frd_radps, float)
+        )
+        self.accel_bias_frd_mps2 = (
+            np.zeros(3) if accel_bias_frd_mps2 is None else np.array(accel_bias_frd_mps2, float)
+        )
+        self.time_s = float(time_s)
+        self._baro_bias_known = False  # re-learnt from the next baro sample
+        if covariance is not None:
+            cov = np.array(covariance, dtype=float)
+            if cov.shape != (N_ERR, N_ERR) or not np.isfinite(cov).all():
+                raise ValueError(f"covariance must be a finite {N_ERR}x{N_ERR} matrix")
+            self.P = 0.5 * (cov + cov.T)
+        else:
+            self.P = self._initial_covariance(pos_std_m, pos_std_m)
+        self.initialised = True
+
+    def _initial_covariance(self, pos_h_std_m: float, pos_v_std_m: float) -> np.ndarray:
+        p = self.params
+        std = np.concatenate(
+            (
+                [pos_h_std_m, pos_h_std_m, pos_v_std_m],
+                np.full(3, p.init_vel_std_mps),
+                [p.init_tilt_std_rad, p.init_tilt_std_rad, p.init_yaw_std_rad],
+                np.full(3, p.init_gyro_bias_std_radps),
+                np.full(3, p.init_accel_bias_std_mps2),
+                [max(pos_v_std_m, 1.0)],
+            )
+        )
+        return np.diag(std**2)
+
+    def _try_auto_initialise(self) -> None:
+        """From the first IMU, mag and GNSS samples: TRIAD attitude, position from the fix."""
+        if self._last_accel is None or self._last_mag is None or self._last_gps is None:
+            return
+        q = triad_attitude(self._last_accel, self._last_mag, self.field_ned_ga)
+        if q is None:
+            return
+        fix = self._last_gps
+        self.pos_ned_m = geodetic_to_ned(fix.lat_deg, fix.lon_deg, fix.alt_m, self.home)
+        self.vel_ned_mps = np.asarray(fix.vel_ned_mps, dtype=float).copy()
+        self.q_frd_to_ned = q
+        self.P = self._initial_covariance(
+            max(fix.eph_m, self.params.gps_pos_std_floor_m),
+            max(fix.epv_m, self.params.gps_pos_std_floor_m),
+        )
+        self.initialised = True
+
+    # ------------------------------------------------------------------ outputs
+
+    @property
+    def state(self) -> VehicleState:
+        if not self.initialised:
+            return self._raw.state
+        gyro = self._last_gyro if self._last_gyro is not None else self.gyro_bias_frd_radps
+        return VehicleState(
+            self.pos_ned_m.copy(),
+            self.vel_ned_mps.copy(),
+            self.q_frd_to_ned.copy(),
+            gyro - self.gyro_bias_frd_radps,
+        )
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """Error-state covariance (16×16, order ``ERROR_STATE_NAMES``)."""
+        return self.P.copy()
+
+    @property
+    def std_dev(self) -> dict[str, float]:
+        return {
+            n: float(math.sqrt(max(self.P[i, i], 0.0))) for i, n in enumerate(ERROR_STATE_NAMES)
+        }
+
+    # ------------------------------------------------------------------ update
+
+    def update(self, readings: SensorReadings) -> None:
+        if not self.initialised:
+            self._raw.update(readings)
+        if readings.imu is not None:
+            self._imu(readings.imu)
+        if not self.initialised:
+            if readings.mag is not None and self._accept("mag", readings.mag.time_s, lag=False):
+                field_b = finite_array(readings.mag.field_frd_ga, 3)
+                if field_b is None:
+                    self.stats.rejected_bad["mag"] += 1
+                else:
+                    self._last_mag = field_b
+            if readings.gps is not None and self._accept("gps", readings.gps.time_s, lag=False):
+                if self._gps_usable(readings.gps):
+                    self._last_gps = readings.gps
+            self._try_auto_initialise()
+            return
+        if readings.gps is not None:
+            self._gps(readings.gps)
+        if readings.baro is not None:
+            self._baro(readings.baro)
+        if readings.mag is not None:
+            self._mag(readings.mag)
+
+    def _accept(self, name: str, time_s: float, lag: bool = True) -> bool:
+        """Time checks: finite, not older than the last accepted, close to the filter time."""
+        if not (isinstance(time_s, int | float) and math.isfinite(time_s)):
+            self.stats.rejected_bad[name] += 1
+            return False
+        if time_s <= self._last_time[name]:
+            self.stats.rejected_stale[name] += 1
+            return False
+        if lag and (
+            self.time_s is None or abs(time_s - self.time_s) > self.params.max_measurement_lag_s
+        ):
+            self.stats.rejected_stale[name] += 1
+            return False
+        return True
+
+    def _imu(self, imu: ImuSample) -> None:
+        if not self._accept("imu", imu.time_s, lag=False):
+            return
+        accel, gyro = finite_array(imu.accel_frd_mps2, 3), finite_array(imu.gyro_frd_radps, 3)
+        if accel is None or gyro is None:
+            self.stats.rejected_bad["imu"] += 1
+            return
+        self._last_time["imu"] = imu.time_s
+        prev_gyro, prev_accel = self._last_gyro, self._last_accel
+        self._last_gyro, self._last_accel = gyro, accel
+        self.stats.accepted["imu"] += 1
+        if not self.initialised or self.time_s is None or prev_gyro is None or prev_accel is None:
+            self.time_s = imu.time_s if self.time_s is None else max(self.time_s, imu.time_s)
+            return
+        dt_total = imu.time_s - self.time_s
+        if dt_total <= 0.0:  # a sample from before a given initial time: nothing to integrate
+            return
+        # Trapezoidal average of two point samples over the interval between them.
+        w = 0.5 * (gyro + prev_gyro) - self.gyro_bias_frd_radps
+        a = 0.5 * (accel + prev_accel) - self.accel_bias_frd_mps2
+        steps = max(1, math.ceil(dt_total / _MAX_PREDICT_STEP_S))
+        dt = dt_total / steps
+        for _ in range(steps):
+            self._predict(w, a, dt)
+        self.time_s = imu.time_s
+
+    def _predict(self, w: np.ndarray, a: np.ndarray, dt: float) -> None:
+        """Strapdown mean (Solà 5.4.1) and error-state covariance (Solà 7.2.3, 269–270)."""
+        r = quat_to_dcm(self.q_frd_to_ned)
+        acc_ned = r @ a + _GRAVITY_NED
+        self.pos_ned_m += (self.vel_ned_mps + 0.5 * dt * acc_ned) * dt
+        self.vel_ned_mps += acc_ned * dt
+        q = quat_multiply(self.q_frd_to_ned, _quat_exp(w * dt))
+        self.q_frd_to_ned = q / math.sqrt(float(q @ q))
+
+        F = self._F  # identity off the blocks written here, every step
+        F[0, 3] = F[1, 4] = F[2, 5] = dt
+        F[V_, TH] = -(r @ _skew(a)) * dt
+        F[V_, BA] = -r * dt
+        F[TH, TH] = np.eye(3) - _skew(w) * dt
+        F[6, 9] = F[7, 10] = F[8, 11] = -dt
+        p = self.params
+        qd = self._q_diag
+        qd[V_] = p.accel_noise_mps2_rthz**2 * dt
+        qd[TH] = p.gyro_noise_radps_rthz**2 * dt
+        qd[BG] = p.gyro_bias_walk_radps2_rthz**2 * dt
+        qd[BA] = p.accel_bias_walk_mps3_rthz**2 * dt
+        qd[BB] = p.baro_bias_walk_mps_rthz**2 * dt
+        P = F @ self.P @ F.T
+        P[np.diag_indices(N_ERR)] += qd
+        self.P = P
+
+    def _correct(self, name: str, innov: np.ndarray, H: np.ndarray, R: np.ndarray) -> bool:
+        """Gated EKF update (Joseph form) and error injection and reset (Solà 7.3–7.4)."""
+        PHt = self.P @ H.T
+        S = H @ PHt + R
+        test = innov**2 / np.diag(S)
+        self.innovation_test[name] = test
+        if not np.all(test <= self.params.gate_sigma**2):
+            self.stats.rejected_gate[name] += 1
+            return False
+        K = PHt / S[0, 0] if S.shape[0] == 1 else np.linalg.solve(S, PHt.T).T
+        dx = K @ innov
+        IKH = _EYE - K @ H
+        P = IKH @ self.P @ IKH.T + K @ R @ K.T
+        self._inject(dx)
+        # Reset Jacobian of the local attitude error (Solà 7.4.1, eq. 287), applied to the
+        # attitude rows and columns only, which is all it changes.
+        g = np.eye(3) - _skew(0.5 * dx[TH])
+        P[TH, :] = g @ P[TH, :]
+        P[:, TH] = P[:, TH] @ g.T
+        self.P = 0.5 * (P + P.T)
+        self.stats.accepted[name] += 1
+        return True
+
+    def _inject(self, dx: np.ndarray) -> None:
+        self.pos_ned_m += dx[P_]
+        self.vel_ned_mps += dx[V_]
+        q = quat_multiply(self.q_frd_to_ned, _quat_exp(dx[TH]))
+        self.q_frd_to_ned = q / math.sqrt(float(q @ q))
+        self.gyro_bias_frd_radps += dx[BG]
+        self.accel_bias_frd_mps2 += dx[BA]
+        self.baro_bias_m += float(dx[BB])
+
+    def _rejected_too_long(self, name: str, accepted: bool, time_s: float, timeout: float) -> bool:
+        if accepted:
+            self._first_reject_s[name] = None
+            return False
+        first = self._first_reject_s[name]
+        if first is None:
+            self._first_reject_s[name] = time_s
+            return False
+        return time_s - first >= timeout
+
+    # ------------------------------------------------------------------ aiding sensors
+
+    def _gps_usable(self, fix: GpsFix) -> bool:
+        p = self.params
+        if not finite_gps(fix):
+            self.stats.rejected_bad["gps"] += 1
+            return False
+        if (
+            fix.fix_type < _FIX_TYPE_3D
+            or fix.eph_m > p.gps_max_eph_m
+            or fix.epv_m > p.gps_max_epv_m
+        ):
+            self.stats.rejected_bad["gps"] += 1  # EKF2's GNSS quality checks
+            return False
+        self._last_time["gps"] = fix.time_s
+        return True
+
+    def _gps(self, fix: GpsFix) -> None:
+        if not self._accept("gps", fix.time_s) or not self._gps_usable(fix):
+            return
+        p = self.params
+        pos = geodetic_to_ned(fix.lat_deg, fix.lon_deg, fix.alt_m, self.home)
+        vel = np.asarray(fix.vel_ned_mps, dtype=float)
+        eph = max(fix.eph_m, p.gps_pos_std_floor_m)
+        epv = max(fix.epv_m, p.gps_pos_std_floor_m)
+        std = np.array(
+            [eph, eph, epv, p.gps_vel_std_mps, p.gps_vel_std_mps, p.gps_vel_vertical_std_mps]
+        )
+        H = np.zeros((6, N_ERR))
+        H[:, :6] = np.eye(6)
+        innov = np.concatenate((pos - self.pos_ned_m, vel - self.vel_ned_mps))
+        ok = self._correct("gps", innov, H, np.diag(std**2))
+        if self._rejected_too_long("gps", ok, fix.time_s, p.gps_reset_timeout_s):
+            # EKF2-style reset: trust the fix, drop the correlations of the states reset.
+            self.pos_ned_m, self.vel_ned_mps = pos, vel.copy()
+            self.P[:6, :] = 0.0
+            self.P[:, :6] = 0.0
+            self.P[:6, :6] = np.diag(std**2)
+            self._first_reject_s["gps"] = None
+            self.stats.resets["gps"] += 1
+
+    def _baro(self, baro: BaroSample) -> None:
+        if not self._accept("baro", baro.time_s):
+            return
+        alt = baro.pressure_alt_m
+        if not (isinstance(alt, int | float) and math.isfinite(alt)):
+            self.stats.rejected_bad["baro"] += 1
+            return
+        self._last_time["baro"] = baro.time_s
+        # Height above home from the ISA pressure altitude; the offset state absorbs QNH,
+        # the baro's slow drift, and starts at the first reading's disagreement with GNSS.
+        height_m = float(alt) - self.home.alt_m
+        if not self._baro_bias_known:
+            self.baro_bias_m = height_m + float(self.pos_ned_m[2])
+            self._baro_bias_known = True
+            # δb = δp_d − noise: the offset inherits the height error and its correlations.
+            self.P[BB, :] = self.P[2, :]
+            self.P[:, BB] = self.P[:, 2]
+            self.P[BB, BB] = self.P[2, 2] + self.params.baro_std_m**2
+            return
+        H = np.zeros((1, N_ERR))
+        H[0, 2] = -1.0
+        H[0, BB] = 1.0
+        innov = np.array([height_m - (-self.pos_ned_m[2] + self.baro_bias_m)])
+        self._correct("baro", innov, H, np.array([[self.params.baro_std_m**2]]))
+
+    def _mag(self, mag: MagSample) -> None:
+        if not self._accept("mag", mag.time_s):
+            return
+        field_b = finite_array(mag.field_frd_ga, 3)
+        if field_b is None:
+            self.stats.rejected_bad["mag"] += 1
+            return
+        self._last_time["mag"] = mag.time_s
+        r = quat_to_dcm(self.q_frd_to_ned)
+        p = self.params
+        if p.mag_mode == "3axis":
+            predicted = r.T @ self.field_ned_ga
+            H = np.zeros((3, N_ERR))
+            H[:, TH] = _skew(predicted)  # R(δθ)ᵀ Rᵀ m ≈ Rᵀ m + [Rᵀ m]× δθ
+            self._correct("mag", field_b - predicted, H, np.eye(3) * p.mag_std_ga**2)
+            return
+        # Tilt-compensated heading: the measured field rotated into NED with the estimated
+        # attitude should point along the declination; the difference is a rotation about
+        # world down, which is δθ_body = Rᵀ e_down δψ, so H = e_downᵀ R.
+        field_w = r @ field_b
+        horizontal = math.hypot(field_w[0], field_w[1])
+        if not horizontal > 1e-6:
+            self.stats.rejected_bad["mag"] += 1
+            return
+        innov = np.array([_wrap_pi(self.declination_rad - math.atan2(field_w[1], field_w[0]))])
+        H = np.zeros((1, N_ERR))
+        H[0, TH] = r[2, :]
+        std_rad = p.mag_std_ga / horizontal
+        ok = self._correct("mag", innov, H, np.array([[std_rad**2]]))
+        if self._rejected_too_long("mag", ok, mag.time_s, p.heading_reset_timeout_s):
+            self._reset_yaw(float(innov[0]), std_rad)
+
+    def _reset_yaw(self, yaw_change_rad: float, std_rad: float) -> None:
+        """Rotate the attitude about world down by the heading innovation (EKF2 yaw reset)."""
+        dq = quat_from_axis_angle(np.array([0.0, 0.0, 1.0]), yaw_change_rad)
+        self.q_frd_to_ned = quat_multiply(dq, self.q_frd_to_ned)
+        r = quat_to_dcm(self.q_frd_to_ned)
+        down_b = r[2, :]
+        # Replace the variance along the yaw direction, drop its correlations.
+        proj = np.eye(3) - np.outer(down_b, down_b)
+        G = np.eye(N_ERR)
+        G[TH, TH] = proj
+        self.P = G @ self.P @ G.T
+        self.P[TH, TH] += np.outer(down_b, down_b) * max(std_rad, 0.05) ** 2
+        self._first_reject_s["mag"] = None
+        self.stats.resets["mag"] += 1
