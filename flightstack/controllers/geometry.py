@@ -18,12 +18,21 @@ def desired_attitude(force_ned_n: np.ndarray, yaw_rad: float) -> np.ndarray:
     This is the corrected reading of the thesis's 4.5–4.7: the body z axis is opposite the
     desired force, and the heading is as close to ``yaw_rad`` as that tilt allows.
     """
-    b3 = -force_ned_n / np.linalg.norm(force_ned_n)
-    heading = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
-    b2 = np.cross(b3, heading)
-    b2 /= np.linalg.norm(b2)
-    b1 = np.cross(b2, b3)
-    return quat_from_dcm(np.column_stack((b1, b2, b3)))
+    fx, fy, fz = force_ned_n
+    norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+    b3 = (-fx / norm, -fy / norm, -fz / norm)
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    # b2 = b3 × heading, heading = (c, s, 0); b1 = b2 × b3 (written out: this runs at 250 Hz).
+    b2 = (-b3[2] * s, b3[2] * c, b3[0] * s - b3[1] * c)
+    n2 = math.sqrt(b2[0] ** 2 + b2[1] ** 2 + b2[2] ** 2)
+    b2 = (b2[0] / n2, b2[1] / n2, b2[2] / n2)
+    b1 = (
+        b2[1] * b3[2] - b2[2] * b3[1],
+        b2[2] * b3[0] - b2[0] * b3[2],
+        b2[0] * b3[1] - b2[1] * b3[0],
+    )
+    rotation = np.array([[b1[0], b2[0], b3[0]], [b1[1], b2[1], b3[1]], [b1[2], b2[2], b3[2]]])
+    return quat_from_dcm(rotation)
 
 
 def limit_tilt(acc_ned_mps2: np.ndarray, max_tilt_rad: float) -> np.ndarray:
