@@ -44,7 +44,12 @@ HELIX = Helix((-3.0, 0.0, -5.0), radius_m=3.0, period_s=20.0, start_s=2.0)
 #: RTK accuracy with the Gauss–Markov part folded into white noise: the EKF's own error
 #: model (it does not model correlated GNSS error), for the consistency test.
 WHITE_RTK = GpsNoise(0.02, 0.0, 0.035, 0.0, 20.0, 0.02, 0.03, 6, 20)
-MATCHED_RTK = EkfParams(gps_vel_std_mps=0.02, gps_vel_vertical_std_mps=0.03, baro_std_m=0.1)
+MATCHED_RTK = EkfParams(
+    gps_vel_std_mps=0.02,
+    gps_vel_vertical_std_mps=0.03,
+    baro_std_m=0.1,
+    accel_bias_walk_mps3_rthz=6.0e-3,  # the sim's; the default is larger (see ekf docstring)
+)
 #: The default sim IMU has no turn-on bias: a calibrated accelerometer prior (see
 #: test_ekf_converges_from_wrong_initial_state for why it matters to the tilt).
 CALIBRATED = EkfParams(init_accel_bias_std_mps2=0.05)
@@ -181,16 +186,17 @@ def test_thesis_kf_steady_state_gives_the_claimed_noise_reduction():
     assert 0.35 < ratio < 0.45, ratio
 
 
-def test_channel_kalman_reduces_attitude_noise_of_raw_measurements():
+def test_channel_kalman_filters_the_raw_channels_without_adding_error():
     raw, ckf = RawMeasurements(), ChannelKalman()
-    f = fly([raw, ckf], HOVER, 8.0, seed=3)
+    f = fly([raw, ckf], HELIX, 8.0, seed=3)
     after = f.time_s > 1.0
-    raw_noise = f.att_err_rad[0, after].std(axis=0)
-    ckf_noise = f.att_err_rad[1, after].std(axis=0)
-    ratio = ckf_noise / raw_noise
-    # Roll/pitch reach the 4.59 design's 0.40; yaw less, its raw error is partly slow.
-    assert np.all(ratio[:2] < 0.5), ratio
-    assert ratio[2] < 0.7, ratio
+    raw_att = rms(f.att_err_rad[0, after])
+    ckf_att = rms(f.att_err_rad[1, after])
+    # The raw attitude is the strapdown gyro integral: smooth, its error is the alignment's
+    # (a constant), which no per-channel filter can see. The KF must not add to it.
+    assert np.all(ckf_att < raw_att + 0.002), (raw_att, ckf_att)
+    # Body rates: the gyro, filtered; no worse than its 0.003 rad/s white noise.
+    assert np.all(rms(f.omega_err_radps[1, after]) < 0.004), rms(f.omega_err_radps[1, after])
     # Position and velocity pass through from the GNSS fix, as the thesis filters attitude.
     np.testing.assert_array_equal(f.pos_err_m[0], f.pos_err_m[1])
 
@@ -213,13 +219,53 @@ def test_raw_measurements_unbiased_at_rest():
         vel.append(s.vel_ned_mps)
         omega.append(s.omega_frd_radps)
     att, pos = np.array(att[25:]), np.array(pos[25:])
-    # White noise is 0.003 rad tilt, 0.011 rad heading per sample; the slow accel-bias walk
-    # (6e-3 m/s²/√s) adds < 0.002 rad over 8 s.
-    assert np.all(np.abs(att.mean(axis=0)) < 0.003), att.mean(axis=0)
+    # The attitude is the TRIAD of the first sample (white noise 0.003 rad tilt, 0.011 rad
+    # heading per sample: within 4σ), then the gyro integral: it stays put (noise 0.003
+    # rad/s per sample integrates to < 0.001 rad over 8 s).
+    first = att[0]
+    assert np.all(np.abs(first) < 4 * np.array([0.003, 0.003, 0.011])), first
+    assert np.all(np.abs(att - first).max(axis=0) < 0.002), np.abs(att - first).max(axis=0)
+    assert raw.aligned
     # RTK: 2 cm / 3.5 cm 1σ, mostly Gauss–Markov with τ = 20 s, so an 8-s mean is one draw.
     assert np.all(np.abs(pos.mean(axis=0)) < 3 * np.array([0.02, 0.02, 0.035])), pos.mean(0)
     assert np.abs(np.mean(vel, axis=0)).max() < 0.01
     assert np.abs(np.mean(omega, axis=0)).max() < 0.001
+
+
+def test_raw_attitude_follows_the_gyro_in_accelerated_flight():
+    """A banked helix: TRIAD would read nearly level; the strapdown attitude does not."""
+    raw = RawMeasurements()
+    f = fly([raw], HELIX, 8.0, seed=2)
+    err_deg = np.degrees(np.linalg.norm(f.att_err_rad[0], axis=1))
+    assert err_deg.max() < 1.0, err_deg.max()
+    # Rates and the GNSS position are the raw samples.
+    assert rms(f.omega_err_radps[0]).max() < 0.004
+
+
+def test_ekf_output_predictor_smooths_corrections():
+    """The reported state does not jump at the 10 Hz GNSS corrections; the filter's does."""
+    ekf = Ekf()
+    frame = load_airframe("iris")
+    plant = Plant(frame, dt_s=DT_S)
+    x0 = np.zeros(dynamics.STATE_SIZE)
+    x0[dynamics.POS] = HELIX(0.0).pos_ned_m
+    x0[dynamics.QUAT] = (1.0, 0.0, 0.0, 0.0)
+    x0[dynamics.ROTORS] = frame.hover_rotor_speed_radps
+    plant.reset(x0)
+    suite = SensorSuite(np.random.default_rng(6), gps_noise=GpsNoise.rtk())
+    controller = pd_controller(frame)
+    out_v, filt_v = [], []
+    for _ in range(round(6.0 / DT_S)):
+        truth = plant.state
+        ekf.update(suite.sample(plant.time_s, truth, plant.specific_force_frd_mps2))
+        out_v.append(ekf.state.vel_ned_mps)
+        filt_v.append(ekf.filter_state.vel_ned_mps)
+        plant.step(controller.update(truth, HELIX(plant.time_s), DT_S))
+    out_jerk = np.abs(np.diff(np.array(out_v)[500:], 2, axis=0)).max()
+    filt_jerk = np.abs(np.diff(np.array(filt_v)[500:], 2, axis=0)).max()
+    assert out_jerk < 0.3 * filt_jerk, (out_jerk, filt_jerk)
+    # The offsets decay: output and filter agree to within a few mm/s on average.
+    assert rms(np.array(out_v)[500:] - np.array(filt_v)[500:]).max() < 0.01
 
 
 # ---------------------------------------------------------------- EKF

@@ -334,3 +334,23 @@ def test_gains_are_frozen_and_compare_by_value():
     assert isinstance(asmc_gains().switching_pos, FuzzyAdaptiveGain)
     assert isinstance(smc_gains().switching_pos, FixedGain)
     assert isinstance(smc_gains(), SlidingModeGains)
+
+
+def test_asmc_flies_a_windy_helix_on_the_ekf_estimate(iris):
+    """Closed loop on the estimate: RTK GNSS + IMU + baro + mag → EKF → ASMC, 5 m/s wind.
+
+    Loose bounds (the full 40-s figures are ~0.03–0.08 m, 0.6–0.8°, chattering 0.8): the
+    position error is bounded below by the RTK fix's correlated error (2–3.5 cm 1σ), which no
+    estimator removes; the attitude is flown against the target, both from the estimate.
+    """
+    from sitl import evaluation as ev
+
+    short = replace(ev.THESIS_SCENARIOS["helix_wind"], duration_s=12.0)
+    log = ev.run(short, ev.Contender("asmc_ekf", asmc_controller, ev.navigation_filter), iris, 1)
+    result = ev.score(log, short, iris)
+    assert result["pos_rmse_m"] < 0.15, result
+    assert result["pos_max_m"] < 0.3, result
+    assert result["att_rmse_deg"] < 2.0, result
+    assert result["chattering"] < 4.0, result
+    # The controller saw the estimate, not the truth.
+    assert not np.allclose(log.estimate[:, :3], log.state[:, dynamics.POS])

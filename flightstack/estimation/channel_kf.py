@@ -19,7 +19,9 @@ it as per-step, which gives the steady-state gain that reproduces the thesis's �
 reduction (Table 4.2); ``q_is_discrete=False`` discretises it as a density (Van Loan).
 
 ``ChannelKalman`` wraps three channels as a ``StateEstimator`` (the thesis's "with KF"
-configuration): it filters the attitude of ``RawMeasurements`` and, as the thesis filters
+configuration): it filters the raw channels of ``RawMeasurements`` (q_i of the strapdown
+attitude, and by default q̇_i = ½ vec(q ⊗ ω_gyro)_i with the gyro's own variance
+``gyro_rate_var``, H = I) and, as the thesis filters
 only the attitude (§4.1 "the Kalman filter for the attitude subsystem", 4.59 "for each
 attitude channel"), passes position and velocity through from the GNSS fix unfiltered.
 """
@@ -99,11 +101,14 @@ class ChannelKalman:
     Ticks once per IMU sample accepted by the raw estimator (the loop rate); ``dt_s`` is the
     nominal loop period the channels are discretised at, re-discretised (cached) when the
     sample interval differs from it by more than 1 %. Body rates are those of the filtered
-    quaternion, ω = 2 vec(q* ⊗ q̇) (the thesis measures only q_i: C = [1, 0]); with
-    ``fuse_gyro=True`` each channel also measures q̇_i from the gyro (H = I, R =
-    diag(R, ``gyro_rate_var``)), a departure from the thesis. ``set_torque`` feeds the
-    controller's body torque as the model input U (3.32); without it U = 0. Bad or
-    out-of-order samples are skipped by ``RawMeasurements``; the filters then do not tick.
+    quaternion, ω = 2 vec(q* ⊗ q̇). By default (``fuse_gyro=True``) each channel also
+    measures q̇_i from the gyro (H = I, R = diag(R, ``gyro_rate_var``)), a departure from the
+    thesis's C = [1, 0]: with q_i alone (and no torque input) the rate estimate lags the
+    gyro by tens of ms and the ASMC fed it diverges on helix_wind (12 m RMSE); R = 0.1 on
+    the rate channel too lags as much (4 m). ``fuse_gyro=False`` is the thesis's C.
+    ``set_torque`` feeds the controller's body torque as the model input U (3.32); without
+    it U = 0. Bad or out-of-order samples are skipped by ``RawMeasurements``; the filters
+    then do not tick.
     """
 
     def __init__(
@@ -115,7 +120,7 @@ class ChannelKalman:
         q: np.ndarray = THESIS_Q,
         r: np.ndarray = THESIS_R,
         q_is_discrete: bool = True,
-        fuse_gyro: bool = False,
+        fuse_gyro: bool = True,
         gyro_rate_var: float = 1e-4,
     ) -> None:
         frame = airframe if airframe is not None else load_airframe("iris")

@@ -13,6 +13,23 @@ innovation gates (EKF2_*_GATE = 5); a GNSS position rejected for ``gps_reset_tim
 resets position and velocity to the fix, and a heading rejected that long resets the yaw, as
 EKF2 does after its aiding timeout. What EKF2 has and this filter does not: the delayed
 fusion horizon (GNSS latency is not compensated), mag bias and earth-field states, wind.
+
+Outputs (what ``state`` reports, what the controllers fly on). Like EKF2's output predictor,
+the reported position, velocity and attitude do not jump when an aiding sample corrects the
+filter: each correction is stored as an offset (output minus filter; the attitude one as a
+world-frame rotation vector) that decays with ``output_tau_*_s``, while the IMU propagates
+filter and output alike. The correction thus reaches the output as a first-order step
+response instead of a 10 Hz staircase (which the position loop's ė and Ṡ turn into attitude
+target jitter). The body rates are the bias-corrected gyro, averaged over the IMU samples
+since the previous read of ``state`` (one sample when read at the IMU rate) and passed
+through a first-order low-pass of ``rate_filter_s`` (0 disables it).
+
+Tuning note (``accel_bias_walk_mps3_rthz``): with a constant heading, a horizontal
+accelerometer bias and a tilt error are nearly indistinguishable (both look like a constant
+horizontal acceleration), and at the sim's own bias walk (6e-3) the filter drifted along that
+direction to ≈1° of tilt error over a 40 s helix (bias estimate 0.2 m/s² against a true
+0.02). A bias walk of 1.2e-2 (4x PX4's EKF2_ACC_B_NOISE of 3e-3) lets GNSS velocity hold
+the bias estimate where it belongs.
 """
 
 from __future__ import annotations
@@ -29,7 +46,7 @@ from flightstack.estimation.raw import (
     finite_gps,
     triad_attitude,
 )
-from flightstack.frames import quat_from_axis_angle, quat_multiply, quat_to_dcm
+from flightstack.frames import quat_conjugate, quat_from_axis_angle, quat_multiply, quat_to_dcm
 from flightstack.geodetic import DEFAULT_FIELD_NED_GA, DEFAULT_HOME, Home, geodetic_to_ned
 from flightstack.measurements import BaroSample, GpsFix, ImuSample, MagSample, SensorReadings
 from flightstack.state import VehicleState
@@ -62,6 +79,21 @@ def _quat_exp(rotvec: np.ndarray) -> np.ndarray:
     return quat_from_axis_angle(rotvec, angle)
 
 
+def _quat_log(q: np.ndarray) -> np.ndarray:
+    """Rotation vector of the unit quaternion ``q`` (shortest way), inverse of ``_quat_exp``."""
+    w, v = float(q[0]), q[1:]
+    if w < 0.0:
+        w, v = -w, -v
+    s = math.sqrt(float(v @ v))
+    if s < 1e-12:
+        return 2.0 * v
+    return (2.0 * math.atan2(s, w) / s) * v
+
+
+def _decay(tau_s: float, dt_s: float) -> float:
+    return 0.0 if tau_s <= 0.0 else math.exp(-dt_s / tau_s)
+
+
 def _wrap_pi(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -79,7 +111,7 @@ class EkfParams:
     gyro_noise_radps_rthz: float = 2.0e-4  # sim: 1.8665e-4 (Gazebo iris)
     accel_noise_mps2_rthz: float = 2.0e-3  # sim: 1.86e-3
     gyro_bias_walk_radps2_rthz: float = 4.0e-5  # sim: 3.8785e-5
-    accel_bias_walk_mps3_rthz: float = 6.0e-3  # sim: 6e-3 (Gauss–Markov, τ 300 s)
+    accel_bias_walk_mps3_rthz: float = 1.2e-2  # sim: 6e-3 (Gauss–Markov, τ 300 s); see module
     baro_bias_walk_mps_rthz: float = 0.03  # sim: 5 Pa, τ 600 s → 0.29 Pa/√s ≈ 0.027 m/√s
     gps_vel_std_mps: float = 0.1  # GpsFix carries no speed accuracy; per horizontal axis
     gps_vel_vertical_std_mps: float = 0.15
@@ -98,12 +130,19 @@ class EkfParams:
     init_gyro_bias_std_radps: float = 0.02  # sim turn-on bias 0.0087 (gazebo_iris)
     init_accel_bias_std_mps2: float = 0.2  # EKF2_ABIAS_INIT; sim turn-on 0.196
     init_vel_std_mps: float = 0.5
+    output_tau_pos_s: float = 0.25  # EKF2_TAU_POS
+    output_tau_vel_s: float = 0.25  # EKF2_TAU_VEL
+    output_tau_att_s: float = 0.25
+    rate_filter_s: float = 0.0  # body-rate low-pass time constant, 0: none
 
     def __post_init__(self) -> None:
         for name, value in self.__dict__.items():
             if name == "mag_mode":
                 if value not in ("heading", "3axis"):
                     raise ValueError(f"mag_mode must be 'heading' or '3axis', got {value!r}")
+            elif name.startswith("output_tau_") or name == "rate_filter_s":
+                if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                    raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
             elif not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {value!r}")
 
@@ -187,6 +226,8 @@ class Ekf:
         self._q_diag = np.zeros(N_ERR)
         self._last_gyro: np.ndarray | None = None
         self._last_accel: np.ndarray | None = None
+        self._clear_output()
+        self._gyro_dt_s: float | None = None
         self._last_time = {"imu": -math.inf, "gps": -math.inf, "baro": -math.inf, "mag": -math.inf}
         self._first_reject_s: dict[str, float | None] = {"gps": None, "mag": None}
         self._last_gps: GpsFix | None = None
@@ -231,7 +272,17 @@ class Ekf:
             self.P = 0.5 * (cov + cov.T)
         else:
             self.P = self._initial_covariance(pos_std_m, pos_std_m)
+        self._clear_output()
         self.initialised = True
+
+    def _clear_output(self) -> None:
+        """Output predictor and body-rate output back to the filter state."""
+        self._off_pos = np.zeros(3)
+        self._off_vel = np.zeros(3)
+        self._off_att = np.zeros(3)  # world-frame rotation vector: q_out = Exp(off) ⊗ q
+        self._gyro_sum = np.zeros(3)
+        self._gyro_count = 0
+        self._rate_out: np.ndarray | None = None
 
     def _initial_covariance(self, pos_h_std_m: float, pos_v_std_m: float) -> np.ndarray:
         p = self.params
@@ -262,12 +313,27 @@ class Ekf:
             max(fix.eph_m, self.params.gps_pos_std_floor_m),
             max(fix.epv_m, self.params.gps_pos_std_floor_m),
         )
+        self._clear_output()
         self.initialised = True
 
     # ------------------------------------------------------------------ outputs
 
     @property
     def state(self) -> VehicleState:
+        """The output: filter state plus the decaying correction offsets (module docstring)."""
+        if not self.initialised:
+            return self._raw.state
+        q = quat_multiply(_quat_exp(self._off_att), self.q_frd_to_ned)
+        return VehicleState(
+            self.pos_ned_m + self._off_pos,
+            self.vel_ned_mps + self._off_vel,
+            q / math.sqrt(float(q @ q)),
+            self._body_rates(),
+        )
+
+    @property
+    def filter_state(self) -> VehicleState:
+        """The filter's own (corrected) state, without the output predictor's smoothing."""
         if not self.initialised:
             return self._raw.state
         gyro = self._last_gyro if self._last_gyro is not None else self.gyro_bias_frd_radps
@@ -277,6 +343,23 @@ class Ekf:
             self.q_frd_to_ned.copy(),
             gyro - self.gyro_bias_frd_radps,
         )
+
+    def _body_rates(self) -> np.ndarray:
+        """Bias-corrected gyro averaged over the samples since the last read, low-passed."""
+        if self._gyro_count > 0:
+            mean = self._gyro_sum / self._gyro_count - self.gyro_bias_frd_radps
+            self._gyro_sum = np.zeros(3)
+            self._gyro_count = 0
+            tau = self.params.rate_filter_s
+            if self._rate_out is None or tau <= 0.0:
+                self._rate_out = mean
+            else:
+                dt = 1.0 / 250.0 if self._gyro_dt_s is None else self._gyro_dt_s
+                self._rate_out = self._rate_out + (dt / (tau + dt)) * (mean - self._rate_out)
+        if self._rate_out is None:
+            gyro = self._last_gyro if self._last_gyro is not None else self.gyro_bias_frd_radps
+            return gyro - self.gyro_bias_frd_radps
+        return self._rate_out.copy()
 
     @property
     def covariance(self) -> np.ndarray:
@@ -308,12 +391,21 @@ class Ekf:
                     self._last_gps = readings.gps
             self._try_auto_initialise()
             return
+        if readings.gps is None and readings.baro is None and readings.mag is None:
+            return
+        pos, vel, q = self.pos_ned_m.copy(), self.vel_ned_mps.copy(), self.q_frd_to_ned.copy()
         if readings.gps is not None:
             self._gps(readings.gps)
         if readings.baro is not None:
             self._baro(readings.baro)
         if readings.mag is not None:
             self._mag(readings.mag)
+        # Output predictor: what the corrections just moved is handed out gradually.
+        self._off_pos += pos - self.pos_ned_m
+        self._off_vel += vel - self.vel_ned_mps
+        if not np.array_equal(q, self.q_frd_to_ned):
+            q_out = quat_multiply(_quat_exp(self._off_att), q)
+            self._off_att = _quat_log(quat_multiply(q_out, quat_conjugate(self.q_frd_to_ned)))
 
     def _accept(self, name: str, time_s: float, lag: bool = True) -> bool:
         """Time checks: finite, not older than the last accepted, close to the filter time."""
@@ -337,7 +429,11 @@ class Ekf:
         if accel is None or gyro is None:
             self.stats.rejected_bad["imu"] += 1
             return
+        prev_time = self._last_time["imu"]
         self._last_time["imu"] = imu.time_s
+        self._gyro_dt_s = imu.time_s - prev_time if math.isfinite(prev_time) else None
+        self._gyro_sum = self._gyro_sum + gyro
+        self._gyro_count += 1
         prev_gyro, prev_accel = self._last_gyro, self._last_accel
         self._last_gyro, self._last_accel = gyro, accel
         self.stats.accepted["imu"] += 1
@@ -355,6 +451,10 @@ class Ekf:
         for _ in range(steps):
             self._predict(w, a, dt)
         self.time_s = imu.time_s
+        p = self.params
+        self._off_pos *= _decay(p.output_tau_pos_s, dt_total)
+        self._off_vel *= _decay(p.output_tau_vel_s, dt_total)
+        self._off_att *= _decay(p.output_tau_att_s, dt_total)
 
     def _predict(self, w: np.ndarray, a: np.ndarray, dt: float) -> None:
         """Strapdown mean (Solà 5.4.1) and error-state covariance (Solà 7.2.3, 269–270)."""

@@ -1,12 +1,22 @@
-"""The "no Kalman filter" estimator: the state read straight off the latest samples.
+"""The "no Kalman filter" estimator: each quantity straight from the sensor that measures it.
 
-This is the thesis's "ASMC without KF" input (Table 4.2, left column): position and velocity
-from the latest GNSS fix, attitude from the accelerometer's gravity direction and the
-magnetometer (TRIAD), body rates from the raw gyro. Nothing is filtered or predicted.
+This is the reading of the thesis's "ASMC without KF" (Table 4.2, left column) implemented
+here. No sensor corrects another, nothing is filtered:
 
-Note that a multirotor's accelerometer measures the specific force along the thrust axis, so
-the accelerometer "tilt" is the tilt of the body only at rest or in unaccelerated flight;
-in a turn it reads level. That is a property of the raw input, not a bug here.
+- position and velocity: the latest GNSS fix (held between fixes, 10 Hz staircase);
+- body rates: the raw gyro sample (bias and noise included);
+- attitude: a TRIAD attitude (accelerometer gravity direction + magnetometer) taken once, at
+  the first IMU sample that has a magnetometer sample with it, when the vehicle is at rest or
+  hovering, then the raw gyro integrated from it (strapdown, trapezoidal rate over each IMU
+  interval, no correction). Gyro bias and noise therefore make the attitude drift slowly
+  (the sim's gyro bias walk: ~0.01° over a minute), and an error in the alignment (e.g. the
+  accelerometer's tilt reading while wind drag accelerates the vehicle at the first
+  sample) stays for the whole flight.
+
+Why not TRIAD all the time: a multirotor's accelerometer measures the specific force, which
+in accelerated flight (a turn, wind gusts) is not gravity: a TRIAD "tilt" reads nearly level
+in a banked turn, and a controller fed it diverges (ASMC on helix_wind: 12 m RMSE). The
+gyro is the sensor that measures rotation; TRIAD serves only where its premise holds.
 """
 
 from __future__ import annotations
@@ -15,12 +25,10 @@ import math
 
 import numpy as np
 
-from flightstack.frames import quat_from_dcm
+from flightstack.frames import quat_from_axis_angle, quat_from_dcm, quat_multiply
 from flightstack.geodetic import DEFAULT_FIELD_NED_GA, DEFAULT_HOME, Home, geodetic_to_ned
 from flightstack.measurements import GpsFix, ImuSample, MagSample, SensorReadings
 from flightstack.state import VehicleState
-
-#: The earth field near DEFAULT_HOME (WMM-2025, epoch 2026.0), Gauss, NED. The same value as
 
 _DOWN_NED = np.array([0.0, 0.0, 1.0])
 
@@ -87,11 +95,24 @@ def triad_attitude(
     return quat_from_dcm(triad_w @ triad_b.T)
 
 
+def integrate_gyro(q: np.ndarray, rate_frd_radps: np.ndarray, dt_s: float) -> np.ndarray:
+    """``q ⊗ Exp(ω dt)``, normalised: one strapdown step at a constant body rate."""
+    angle = math.sqrt(float(rate_frd_radps @ rate_frd_radps)) * dt_s
+    if angle < 1e-12:
+        dq = np.array([1.0, *(0.5 * dt_s * rate_frd_radps)])
+    else:
+        dq = quat_from_axis_angle(rate_frd_radps, angle)
+    out = quat_multiply(q, dq)
+    return out / math.sqrt(float(out @ out))
+
+
 class RawMeasurements:
-    """StateEstimator with no filter: the state from the latest samples (thesis "without KF").
+    """StateEstimator with no filter (thesis "without KF"): see the module docstring.
 
     Non-finite samples, and samples older than the last one accepted from the same sensor,
-    are skipped (counted in ``rejected``); the state keeps its previous value.
+    are skipped (counted in ``rejected``); the state keeps its previous value. Until the
+    alignment (first IMU sample with a magnetometer sample), the attitude is the TRIAD of the
+    latest accelerometer sample alone (heading 0), or level.
     """
 
     def __init__(
@@ -108,6 +129,8 @@ class RawMeasurements:
         self._state = VehicleState()
         self._accel: np.ndarray | None = None
         self._mag: np.ndarray | None = None
+        self._gyro: np.ndarray | None = None
+        self.aligned = False
         self._last_time = {"imu": -math.inf, "gps": -math.inf, "mag": -math.inf}
         self.rejected = {"imu": 0, "gps": 0, "mag": 0}
         self.time_s: float | None = None
@@ -143,9 +166,16 @@ class RawMeasurements:
         if accel is None or gyro is None:
             self.rejected["imu"] += 1
             return False
+        prev_time, prev_gyro = self._last_time["imu"], self._gyro
         self._last_time["imu"] = imu.time_s
         self._accel = accel
+        self._gyro = gyro
         self._state.omega_frd_radps = gyro.copy()
+        if self.aligned and prev_gyro is not None and imu.time_s > prev_time:
+            # Strapdown: the mean of the two rate samples over the interval between them.
+            self._state.q_frd_to_ned = integrate_gyro(
+                self._state.q_frd_to_ned, 0.5 * (gyro + prev_gyro), imu.time_s - prev_time
+            )
         return True
 
     def _take_mag(self, mag: MagSample) -> bool:
@@ -178,10 +208,12 @@ class RawMeasurements:
             attitude_inputs_changed |= self._take_mag(readings.mag)
         if readings.gps is not None:
             self._take_gps(readings.gps)
-        if attitude_inputs_changed and self._accel is not None:
+        if not self.aligned and attitude_inputs_changed and self._accel is not None:
             q = triad_attitude(self._accel, self._mag, self.field_ned_ga)
             if q is not None:
                 self._state.q_frd_to_ned = q
+                # Aligned once the heading is known too; from now on the gyro alone.
+                self.aligned = self._mag is not None
         times = [t for t in self._last_time.values() if math.isfinite(t)]
         if times:
             self.time_s = max(times)
