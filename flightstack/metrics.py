@@ -2,8 +2,11 @@
 
 - ``rmse`` / ``max_abs``: of an error signal over the evaluation window.
 - ``settling_time_s``: the last time the response was outside a band of ±``band`` × |step|
-  around the final target (2 % by default), measured from the step.
-- ``overshoot_pct``: the largest excursion past the target along the step, in % of the step.
+  around its final value (2 % by default), measured from the step. The final value (the mean
+  of the last second) rather than the target, as textbooks define it: with GNSS the vehicle
+  settles where its estimate says the target is, centimetres off, and the band is 2 cm.
+- ``overshoot_pct``: the largest excursion past the final value along the step, in % of the
+  step.
 - ``chattering_index``: total variation of the rotor commands per second, normalised by the
   rotors' speed range: Σₖ Σᵢ |uᵢ(k+1) − uᵢ(k)| / (T · n · (ω_max − ω_min)). A command that
   sweeps the full range once per second in every rotor scores 1. The thesis (Table 4.3) does
@@ -30,6 +33,11 @@ def max_abs(errors: np.ndarray) -> float:
     return float(np.max(np.abs(e) if e.ndim == 1 else np.linalg.norm(e, axis=1)))
 
 
+def final_value(time_s: np.ndarray, response: np.ndarray, last_s: float = 1.0) -> float:
+    """The response's final value: its mean over the last ``last_s`` seconds."""
+    return float(np.mean(response[time_s >= time_s[-1] - last_s]))
+
+
 def settling_time_s(
     time_s: np.ndarray,
     response: np.ndarray,
@@ -40,16 +48,16 @@ def settling_time_s(
 ) -> float:
     after = time_s >= step_s
     t, y = time_s[after], response[after]
-    outside = np.abs(y - target) > band * abs(target - start)
+    outside = np.abs(y - final_value(time_s, response)) > band * abs(target - start)
     if not outside.any():
         return 0.0
     last = int(np.flatnonzero(outside)[-1])
     return float(t[min(last + 1, len(t) - 1)] - step_s)
 
 
-def overshoot_pct(response: np.ndarray, start: float, target: float) -> float:
+def overshoot_pct(time_s: np.ndarray, response: np.ndarray, start: float, target: float) -> float:
     direction = np.sign(target - start)
-    past = np.max(direction * (np.asarray(response) - target))
+    past = np.max(direction * (np.asarray(response) - final_value(time_s, response)))
     return float(max(past, 0.0) / abs(target - start) * 100.0)
 
 

@@ -176,7 +176,9 @@ def score(log: FlightLog, scenario: Scenario, airframe: Airframe) -> dict[str, f
             y = log.pos_ned_m[:, axis]
             settle.append(metrics.settling_time_s(log.time_s, y, start[axis], end[axis], step_s))
             after = log.time_s >= step_s
-            overshoot.append(metrics.overshoot_pct(y[after], start[axis], end[axis]))
+            overshoot.append(
+                metrics.overshoot_pct(log.time_s[after], y[after], start[axis], end[axis])
+            )
         result["settling_s"] = max(settle)
         result["overshoot_pct"] = max(overshoot)
     return {k: float(v) for k, v in result.items()}

@@ -18,10 +18,12 @@ def test_step_metrics_of_a_second_order_response():
     wd = wn * np.sqrt(1 - zeta**2)
     y = 1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / np.sqrt(1 - zeta**2) * np.sin(wd * t))
     expected_overshoot = 100 * np.exp(-zeta * np.pi / np.sqrt(1 - zeta**2))  # 16.3 %
-    assert metrics.overshoot_pct(y, 0.0, 1.0) == pytest.approx(expected_overshoot, rel=1e-3)
+    assert metrics.overshoot_pct(t, y, 0.0, 1.0) == pytest.approx(expected_overshoot, rel=1e-3)
     settle = metrics.settling_time_s(t, y, 0.0, 1.0, step_s=0.0)
     assert 1.5 < settle < 2.2  # ≈ 4 / (ζ ωn) = 2 s for a 2 % band
-    assert metrics.overshoot_pct(np.linspace(0, 1, 10), 0.0, 1.0) == 0.0
+    assert metrics.overshoot_pct(t, np.minimum(t, 1.0), 0.0, 1.0) == 0.0
+    # Settling is judged around the final value, not the target: a 3 cm offset is no matter.
+    assert metrics.settling_time_s(t, y + 0.03, 0.0, 1.0, step_s=0.0) == pytest.approx(settle)
 
 
 def test_chattering_index_counts_full_range_sweeps():

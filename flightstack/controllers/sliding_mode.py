@@ -328,6 +328,9 @@ def asmc_gains() -> SlidingModeGains:
             s_scale=(0.4, 0.4, 0.4),
             sdot_scale=(40.0, 40.0, 20.0),
         ),
+        # Capping the approach speed (a·e) keeps a far target from winding the surface up:
+        # the 1 m step then overshoots 0.5 % instead of 19 % (3 m/s), the helix is unchanged.
+        max_approach_speed_mps=1.5,
     )
 
 
