@@ -1,0 +1,1 @@
+"""The simulated vehicle's autopilot: a small PX4-like flight stack around the plant."""
