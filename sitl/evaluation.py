@@ -31,6 +31,9 @@ ALT_M = 5.0
 HELIX = Helix((-3.0, 0.0, -ALT_M), radius_m=3.0, period_s=20.0, climb_rate_mps=0.2, start_s=0.0)
 BOWTIE = BowTie((0.0, 0.0, -ALT_M), half_length_m=4.0, half_width_m=3.0, period_s=24.0)
 STEP_END_NED_M = (1.0, 1.0, -ALT_M - 1.0)
+# A 5 % band: the textbook 2 % of this 1 m step (2 cm) lies inside the RTK GNSS error, so no
+# controller flying on an estimate could ever settle into it.
+SETTLING_BAND = 0.05
 
 
 @dataclass(frozen=True)
@@ -174,7 +177,11 @@ def score(log: FlightLog, scenario: Scenario, airframe: Airframe) -> dict[str, f
             if end[axis] == start[axis]:
                 continue
             y = log.pos_ned_m[:, axis]
-            settle.append(metrics.settling_time_s(log.time_s, y, start[axis], end[axis], step_s))
+            settle.append(
+                metrics.settling_time_s(
+                    log.time_s, y, start[axis], end[axis], step_s, SETTLING_BAND
+                )
+            )
             after = log.time_s >= step_s
             overshoot.append(
                 metrics.overshoot_pct(log.time_s[after], y[after], start[axis], end[axis])

@@ -71,7 +71,7 @@ METRIC_TEXT = {
     "(1 = every rotor sweeping its full range once a second)",
     "hf_share": "share of the rotor-command variance above 10 Hz",
     "effort": "∫ Σ (ω_cmd / ω_max)² dt over the window, s",
-    "settling_s": "time after the step until every axis stays within 2 % of the step "
+    "settling_s": "time after the 1 m step until every axis stays within 5 % of the step "
     "around its final value",
     "overshoot_pct": "largest excursion past the final value along the step, % of the step",
 }
