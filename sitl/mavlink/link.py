@@ -1,0 +1,114 @@
+"""One MAVLink 2 link of the vehicle: framing over a transport, and its telemetry streams.
+
+PX4 runs several links with their own stream rates (an onboard/API link to 14540+i and a
+GCS link to 14550); ``Link`` is one of them. Incoming bytes that do not parse (bad CRC,
+random payloads, unknown messages) are counted and dropped: they never raise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from sitl.mavlink.transport import Address, Transport
+
+
+@dataclass
+class LinkStats:
+    received: int = 0
+    sent: int = 0
+    bad_frames: int = 0
+    unknown: int = 0
+
+
+@dataclass
+class Stream:
+    """A periodic message: its interval in simulation seconds and when it is next due."""
+
+    interval_s: float
+    next_s: float = 0.0
+
+
+class _TransportFile:
+    """The file-like sink pymavlink's ``MAVLink`` writes packed frames to."""
+
+    def __init__(self, transport: Transport, stats: LinkStats) -> None:
+        self.transport = transport
+        self.stats = stats
+
+    def write(self, data: bytes) -> None:
+        self.transport.send(bytes(data))
+        self.stats.sent += 1
+
+
+@dataclass
+class Link:
+    name: str
+    transport: Transport
+    system_id: int
+    component_id: int = 1
+    rates_hz: dict[str, float] = field(default_factory=dict)  # message name -> default rate
+    stats: LinkStats = field(default_factory=LinkStats)
+
+    def __post_init__(self) -> None:
+        self.mav = mavlink2.MAVLink(
+            _TransportFile(self.transport, self.stats), self.system_id, self.component_id
+        )
+        self.mav.robust_parsing = True
+        self.streams: dict[str, Stream] = {
+            name: Stream(1.0 / rate) for name, rate in self.rates_hz.items() if rate > 0
+        }
+
+    def receive(self) -> list[tuple[mavlink2.MAVLink_message, Address]]:
+        """Every message that arrived since the last call, with the address it came from."""
+        messages = []
+        for data, address in self.transport.receive():
+            try:
+                parsed = self.mav.parse_buffer(data) or []
+            except Exception:  # pymavlink raises assorted errors on hostile input
+                self.stats.bad_frames += 1
+                self.mav = self._fresh_parser()
+                continue
+            for message in parsed:
+                if message.get_type() == "BAD_DATA":
+                    self.stats.bad_frames += 1
+                    continue
+                self.stats.received += 1
+                messages.append((message, address))
+        return messages
+
+    def _fresh_parser(self) -> mavlink2.MAVLink:
+        mav = mavlink2.MAVLink(
+            _TransportFile(self.transport, self.stats), self.system_id, self.component_id
+        )
+        mav.robust_parsing = True
+        mav.seq = self.mav.seq
+        return mav
+
+    def send(self, message: mavlink2.MAVLink_message) -> None:
+        self.mav.send(message)
+
+    def set_interval(self, message_name: str, interval_s: float | None) -> None:
+        """Stream ``message_name`` every ``interval_s``; None stops it."""
+        if interval_s is None:
+            self.streams.pop(message_name, None)
+        else:
+            self.streams[message_name] = Stream(interval_s)
+
+    def default_interval(self, message_name: str) -> float | None:
+        rate = self.rates_hz.get(message_name, 0.0)
+        return 1.0 / rate if rate > 0 else None
+
+    def due(self, time_s: float) -> list[str]:
+        """The streams due at ``time_s``; each is rescheduled one interval on."""
+        names = []
+        for name, stream in self.streams.items():
+            if time_s + 1e-9 >= stream.next_s:
+                names.append(name)
+                # Keep the grid but never fall behind by more than one interval.
+                stream.next_s = max(stream.next_s + stream.interval_s, time_s)
+        return names
+
+    def close(self) -> None:
+        self.transport.close()

@@ -1,0 +1,266 @@
+"""Telemetry messages built from one snapshot of the vehicle, with PX4's units and scalings.
+
+Every timestamp is simulation time (``time_boot_ms`` / ``time_usec`` since the vehicle
+started), as PX4 SITL stamps them. Degrees ×1e7, millimetres, centimetres and the other
+MAVLink scalings live here and nowhere else.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from flightstack.frames import quat_to_euler
+from flightstack.geodetic import Home, ned_to_geodetic
+from flightstack.measurements import BaroSample, GpsFix, ImuSample, MagSample
+from flightstack.state import VehicleState
+
+M = mavlink2
+
+# AUTOPILOT_VERSION.capabilities as PX4 reports them (mavlink_main.cpp send_autopilot_capabilities).
+PX4_CAPABILITIES = (
+    M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    | M.MAV_PROTOCOL_CAPABILITY_FTP
+    | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
+    | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+)
+FLIGHT_SW_VERSION = (
+    (1 << 24) | (15 << 16) | (0 << 8) | 255
+)  # 1.15.0, FIRMWARE_VERSION_TYPE_OFFICIAL
+
+
+@dataclass
+class VehicleSnapshot:
+    """What the telemetry streams read: the vehicle as it is at ``time_s``."""
+
+    time_s: float
+    estimate: VehicleState
+    truth: VehicleState
+    home: Home
+    armed: bool = False
+    base_mode: int = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    custom_mode: int = 0
+    system_status: int = M.MAV_STATE_STANDBY
+    landed_state: int = M.MAV_LANDED_STATE_ON_GROUND
+    sensors_present: int = 0
+    sensors_enabled: int = 0
+    sensors_health: int = 0
+    battery_voltage_v: float = 16.8
+    battery_current_a: float = 0.0
+    battery_remaining: float = 1.0  # fraction
+    battery_consumed_mah: float = 0.0
+    thrust_fraction: float = 0.0
+    airspeed_mps: float = 0.0
+    mission_seq: int = 0
+    mission_total: int = 0
+    mission_state: int = 0
+    gps: GpsFix | None = None
+    imu: ImuSample | None = None
+    baro: BaroSample | None = None
+    mag: MagSample | None = None
+    extras: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def time_boot_ms(self) -> int:
+        return int(self.time_s * 1e3) & 0xFFFFFFFF
+
+    @property
+    def time_usec(self) -> int:
+        return int(round(self.time_s * 1e6))
+
+
+def _deg_e7(value_deg: float) -> int:
+    return int(round(value_deg * 1e7))
+
+
+def _heading_cdeg(yaw_rad: float) -> int:
+    return int(round(math.degrees(yaw_rad) % 360.0 * 100)) % 36000
+
+
+def heartbeat(s: VehicleSnapshot) -> M.MAVLink_message:
+    return M.MAVLink_heartbeat_message(
+        M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, s.base_mode, s.custom_mode, s.system_status, 3
+    )
+
+
+def autopilot_version(system_id: int) -> M.MAVLink_message:
+    return M.MAVLink_autopilot_version_message(
+        PX4_CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x26AC, 0x0011,
+        0x4C4F43555354 + system_id,
+    )  # fmt: skip
+
+
+def attitude(s: VehicleSnapshot) -> M.MAVLink_message:
+    roll, pitch, yaw = quat_to_euler(s.estimate.q_frd_to_ned)
+    p, q, r = s.estimate.omega_frd_radps
+    return M.MAVLink_attitude_message(s.time_boot_ms, roll, pitch, yaw, p, q, r)
+
+
+def attitude_quaternion(s: VehicleSnapshot) -> M.MAVLink_message:
+    w, x, y, z = s.estimate.q_frd_to_ned
+    p, q, r = s.estimate.omega_frd_radps
+    return M.MAVLink_attitude_quaternion_message(s.time_boot_ms, w, x, y, z, p, q, r, [0, 0, 0, 0])
+
+
+def local_position_ned(s: VehicleSnapshot) -> M.MAVLink_message:
+    (n, e, d), (vn, ve, vd) = s.estimate.pos_ned_m, s.estimate.vel_ned_mps
+    return M.MAVLink_local_position_ned_message(s.time_boot_ms, n, e, d, vn, ve, vd)
+
+
+def global_position_int(s: VehicleSnapshot) -> M.MAVLink_message:
+    lat, lon, alt = ned_to_geodetic(s.estimate.pos_ned_m, s.home)
+    vn, ve, vd = (int(round(v * 100)) for v in s.estimate.vel_ned_mps)
+    yaw = quat_to_euler(s.estimate.q_frd_to_ned)[2]
+    return M.MAVLink_global_position_int_message(
+        s.time_boot_ms, _deg_e7(lat), _deg_e7(lon), int(round(alt * 1000)),
+        int(round(-s.estimate.pos_ned_m[2] * 1000)), vn, ve, vd, _heading_cdeg(yaw),
+    )  # fmt: skip
+
+
+def gps_raw_int(s: VehicleSnapshot) -> M.MAVLink_message | None:
+    fix = s.gps
+    if fix is None:
+        return None
+    vn, ve = fix.vel_ned_mps[0], fix.vel_ned_mps[1]
+    ground_speed = math.hypot(vn, ve)
+    cog = _heading_cdeg(math.atan2(ve, vn)) if ground_speed > 0.2 else 65535
+    return M.MAVLink_gps_raw_int_message(
+        int(round(fix.time_s * 1e6)), fix.fix_type, _deg_e7(fix.lat_deg), _deg_e7(fix.lon_deg),
+        int(round(fix.alt_m * 1000)), min(int(round(fix.eph_m * 100)), 65534),
+        min(int(round(fix.epv_m * 100)), 65534), int(round(ground_speed * 100)), cog,
+        fix.satellites_visible, int(round(fix.alt_m * 1000)), int(round(fix.eph_m * 1000)),
+        int(round(fix.epv_m * 1000)), 100, 0, 0,
+    )  # fmt: skip
+
+
+HIGHRES_IMU_ALL_FIELDS = 0x1FFF  # acc, gyro, mag, abs pressure, diff, pressure alt, temp
+
+
+def highres_imu(s: VehicleSnapshot) -> M.MAVLink_message | None:
+    if s.imu is None:
+        return None
+    ax, ay, az = s.imu.accel_frd_mps2
+    gx, gy, gz = s.imu.gyro_frd_radps
+    mx, my, mz = s.mag.field_frd_ga if s.mag is not None else (0.0, 0.0, 0.0)
+    pressure_hpa = s.baro.pressure_pa / 100.0 if s.baro is not None else 0.0
+    pressure_alt = s.baro.pressure_alt_m if s.baro is not None else 0.0
+    temperature = s.baro.temperature_c if s.baro is not None else 0.0
+    return M.MAVLink_highres_imu_message(
+        int(round(s.imu.time_s * 1e6)), ax, ay, az, gx, gy, gz, mx, my, mz, pressure_hpa, 0.0,
+        pressure_alt, temperature, HIGHRES_IMU_ALL_FIELDS, 0,
+    )  # fmt: skip
+
+
+def altitude(s: VehicleSnapshot) -> M.MAVLink_message:
+    local = -float(s.estimate.pos_ned_m[2])
+    amsl = s.home.alt_m + local
+    return M.MAVLink_altitude_message(s.time_usec, amsl, amsl, local, local, math.nan, math.nan)
+
+
+def vfr_hud(s: VehicleSnapshot) -> M.MAVLink_message:
+    vel = s.estimate.vel_ned_mps
+    yaw = quat_to_euler(s.estimate.q_frd_to_ned)[2]
+    heading = int(round(math.degrees(yaw) % 360.0)) % 360
+    throttle = int(round(100 * min(max(s.thrust_fraction, 0.0), 1.0)))
+    alt_amsl = s.home.alt_m - float(s.estimate.pos_ned_m[2])
+    return M.MAVLink_vfr_hud_message(
+        s.airspeed_mps, float(np.hypot(vel[0], vel[1])), heading, throttle, alt_amsl, -float(vel[2])
+    )
+
+
+def home_position(s: VehicleSnapshot) -> M.MAVLink_message:
+    h = s.home
+    return M.MAVLink_home_position_message(
+        _deg_e7(h.lat_deg), _deg_e7(h.lon_deg), int(round(h.alt_m * 1000)), 0.0, 0.0, 0.0,
+        [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, s.time_usec,
+    )  # fmt: skip
+
+
+def sys_status(s: VehicleSnapshot) -> M.MAVLink_message:
+    return M.MAVLink_sys_status_message(
+        s.sensors_present, s.sensors_enabled, s.sensors_health, 0,
+        int(round(s.battery_voltage_v * 1000)), int(round(s.battery_current_a * 100)),
+        int(round(100 * s.battery_remaining)), 0, 0, 0, 0, 0, 0,
+    )  # fmt: skip
+
+
+CELL_COUNT_FOR_REPORT = 4  # BATTERY_STATUS carries per-cell voltages; the rest are UINT16_MAX
+
+
+def battery_status(s: VehicleSnapshot) -> M.MAVLink_message:
+    cell_mv = int(round(s.battery_voltage_v * 1000 / CELL_COUNT_FOR_REPORT))
+    voltages = [cell_mv] * CELL_COUNT_FOR_REPORT + [65535] * (10 - CELL_COUNT_FOR_REPORT)
+    return M.MAVLink_battery_status_message(
+        0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767, voltages,
+        int(round(s.battery_current_a * 100)), int(round(s.battery_consumed_mah)), -1,
+        int(round(100 * s.battery_remaining)),
+    )  # fmt: skip
+
+
+def extended_sys_state(s: VehicleSnapshot) -> M.MAVLink_message:
+    return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, s.landed_state)
+
+
+def mission_current(s: VehicleSnapshot) -> M.MAVLink_message:
+    total = s.mission_total if s.mission_total > 0 else 65535
+    return M.MAVLink_mission_current_message(s.mission_seq, total, s.mission_state, 0)
+
+
+def hil_state_quaternion(s: VehicleSnapshot) -> M.MAVLink_message:
+    """The TRUE state, for evaluation (not what the autopilot believes)."""
+    t = s.truth
+    lat, lon, alt = ned_to_geodetic(t.pos_ned_m, s.home)
+    vn, ve, vd = (int(round(v * 100)) for v in t.vel_ned_mps)
+    return M.MAVLink_hil_state_quaternion_message(
+        s.time_usec, [float(v) for v in t.q_frd_to_ned], *(float(w) for w in t.omega_frd_radps),
+        _deg_e7(lat), _deg_e7(lon), int(round(alt * 1000)), vn, ve, vd, 0, 0, 0, 0, 0,
+    )  # fmt: skip
+
+
+def statustext(severity: int, text: str) -> M.MAVLink_message:
+    return M.MAVLink_statustext_message(severity, text.encode("utf-8")[:50], 0, 0)
+
+
+# Telemetry streams by message name, and the PX4 SITL rates of its two links (Hz;
+# mavlink_main.cpp configure_streams_to_default, reference/mavlink_px4.md §6).
+BUILDERS = {
+    "HEARTBEAT": heartbeat,
+    "ATTITUDE": attitude,
+    "ATTITUDE_QUATERNION": attitude_quaternion,
+    "LOCAL_POSITION_NED": local_position_ned,
+    "GLOBAL_POSITION_INT": global_position_int,
+    "GPS_RAW_INT": gps_raw_int,
+    "HIGHRES_IMU": highres_imu,
+    "ALTITUDE": altitude,
+    "VFR_HUD": vfr_hud,
+    "HOME_POSITION": home_position,
+    "SYS_STATUS": sys_status,
+    "BATTERY_STATUS": battery_status,
+    "EXTENDED_SYS_STATE": extended_sys_state,
+    "MISSION_CURRENT": mission_current,
+    "HIL_STATE_QUATERNION": hil_state_quaternion,
+}
+ONBOARD_RATES_HZ = {
+    "HEARTBEAT": 1.0, "ATTITUDE": 100.0, "ATTITUDE_QUATERNION": 50.0,
+    "GLOBAL_POSITION_INT": 50.0, "HIGHRES_IMU": 50.0, "LOCAL_POSITION_NED": 30.0,
+    "ALTITUDE": 10.0, "VFR_HUD": 10.0, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0,
+    "MISSION_CURRENT": 1.0, "HOME_POSITION": 0.5, "BATTERY_STATUS": 0.5, "GPS_RAW_INT": 10.0,
+}  # fmt: skip
+GCS_RATES_HZ = {
+    "HEARTBEAT": 1.0, "ATTITUDE": 50.0, "ATTITUDE_QUATERNION": 50.0,
+    "GLOBAL_POSITION_INT": 50.0, "GPS_RAW_INT": 5.0, "VFR_HUD": 4.0,
+    "LOCAL_POSITION_NED": 50.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0,
+    "HOME_POSITION": 0.5, "BATTERY_STATUS": 0.5, "MISSION_CURRENT": 1.0,
+}  # fmt: skip
+MESSAGE_IDS = {name: getattr(M, f"MAVLINK_MSG_ID_{name}") for name in BUILDERS}
