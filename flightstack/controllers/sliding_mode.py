@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Protocol
 
 import numpy as np
@@ -174,16 +175,21 @@ class FuzzyAdaptiveGain:
     def initial_state(self) -> np.ndarray:
         return np.array([self.k0], dtype=float)
 
+    @cached_property
+    def _arrays(self) -> dict[str, np.ndarray]:
+        """The gains as arrays, converted once: this law runs six channels at 250 Hz."""
+        names = ("k0", "k_min", "k_max", "rate", "leak_per_s", "s_scale", "sdot_scale")
+        return {n: np.asarray(getattr(self, n), dtype=float) for n in names}
+
     def step(
         self, s: np.ndarray, s_dot: np.ndarray, state: np.ndarray, dt_s: float
     ) -> tuple[np.ndarray, np.ndarray]:
-        s_norm = s / np.asarray(self.s_scale)
-        shape = self.fuzzy.switching(s_norm, s_dot / np.asarray(self.sdot_scale))
+        c = self._arrays
+        s_norm = s / c["s_scale"]
+        shape = self.fuzzy.switching(s_norm, s_dot / c["sdot_scale"])
         k = state[0]
-        k_dot = np.asarray(self.rate) * np.abs(s_norm) - np.asarray(self.leak_per_s) * (
-            k - np.asarray(self.k0)
-        )
-        k_next = np.clip(k + k_dot * dt_s, self.k_min, self.k_max)
+        k_dot = c["rate"] * np.abs(s_norm) - c["leak_per_s"] * (k - c["k0"])
+        k_next = np.minimum(np.maximum(k + k_dot * dt_s, c["k_min"]), c["k_max"])
         # The term uses the gain of the start of the step (explicit Euler, causal).
         return k * shape, k_next[None, :]
 
@@ -249,7 +255,7 @@ class SurfaceChannels:
         term, law_state = self.law.step(s, s_dot, self.law_state, dt_s)
         d_max = self.gains.disturbance_max
         d_hat = np.where(adapt, self.d_hat - self._rate * s * dt_s, self.d_hat)
-        d_hat = np.clip(d_hat, -d_max, d_max)
+        d_hat = np.minimum(np.maximum(d_hat, -d_max), d_max)
         self._pending = (s, s_dot, law_state, d_hat)
         return p_dot + term - self.d_hat
 
@@ -358,7 +364,7 @@ def smc_gains(boundary_layer: tuple[float, float] | None = None) -> SlidingModeG
 
 
 def _finite(*arrays: np.ndarray | float) -> bool:
-    return all(bool(np.isfinite(a).all()) for a in arrays)
+    return bool(np.isfinite(np.concatenate([np.ravel(a) for a in arrays])).all())
 
 
 class SlidingModePosition:
@@ -468,7 +474,11 @@ class SlidingModeAttitude:
         e_dot = 0.5 * (target.body_rate_frd_radps - w)  # q̇ ≈ ω/2 (3.26–3.30)
         r = self.surface.update(a * e, a * e_dot, e_dot, dt_s, adapt=np.ones(3, dtype=bool))
         j = self.inertia
-        torque = 2.0 * j * r + np.cross(w, j * w) + self.rot_drag * w
+        jw = j * w
+        gyroscopic = np.array(
+            [w[1] * jw[2] - w[2] * jw[1], w[2] * jw[0] - w[0] * jw[2], w[0] * jw[1] - w[1] * jw[0]]
+        )  # ω × Jω, written out: np.cross costs more than the rest of this loop
+        torque = 2.0 * j * r + gyroscopic + self.rot_drag * w
         if not np.isfinite(torque).all():
             return self._last
         self.surface.commit()
