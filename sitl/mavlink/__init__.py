@@ -1,0 +1,1 @@
+"""The vehicle's MAVLink 2 endpoint: transports, links, telemetry and the mission protocol."""
