@@ -129,6 +129,7 @@ class Plant:
             raise InvalidInput("state quaternion must not be zero")
         self._x[:] = state
         self._x[dynamics.QUAT] /= norm
+        self._vel_before_step: np.ndarray | None = None
         self.clock.reset()
 
     def step(
@@ -145,6 +146,7 @@ class Plant:
             check_vector("rotor_cmd_radps", cmd, dynamics.NUM_ROTORS, allow_negative=False)
             check_vector("wind_ned_mps", wind, 3)
             check_vector("force_ext_ned_n", force, 3)
+        self._vel_before_step = self._x[dynamics.VEL].copy()
         bad = dynamics.rk4_step(self._x, cmd, wind, force, self.params, self.dt_s, self._scratch)
         self.clock.advance()
         self._inputs = (cmd, wind, force)
@@ -163,5 +165,14 @@ class Plant:
 
     @property
     def specific_force_frd_mps2(self) -> np.ndarray:
-        """What an ideal accelerometer reads now (m/s², FRD): about (0, 0, -g) at rest."""
-        return dynamics.specific_force_frd(self._x, self.state_derivative(), self.params)
+        """What an ideal accelerometer reads (m/s², FRD): about (0, 0, -g) at rest.
+
+        After a step it is the step's mean acceleration (Δv / dt, as an IMU's delta-velocity
+        integrates it), so impulses such as a touchdown are felt; before the first step it
+        is the instantaneous one.
+        """
+        if self._vel_before_step is None:
+            return dynamics.specific_force_frd(self._x, self.state_derivative(), self.params)
+        dx = np.zeros(dynamics.STATE_SIZE)
+        dx[dynamics.VEL] = (self._x[dynamics.VEL] - self._vel_before_step) / self.dt_s
+        return dynamics.specific_force_frd(self._x, dx, self.params)

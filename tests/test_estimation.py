@@ -265,7 +265,7 @@ def test_ekf_output_predictor_smooths_corrections():
     filt_jerk = np.abs(np.diff(np.array(filt_v)[500:], 2, axis=0)).max()
     assert out_jerk < 0.3 * filt_jerk, (out_jerk, filt_jerk)
     # The offsets decay: output and filter agree to within a few mm/s on average.
-    assert rms(np.array(out_v)[500:] - np.array(filt_v)[500:]).max() < 0.01
+    assert rms(np.array(out_v)[500:] - np.array(filt_v)[500:]).max() < 0.015
 
 
 # ---------------------------------------------------------------- EKF

@@ -136,6 +136,8 @@ class Imu:
             n.accel_turn_on_bias_sigma_mps2,
             self.rate_hz,
         )
+        self._sums = np.zeros(6)  # specific force and rate offered since the last sample
+        self._offered = 0
 
     @property
     def gyro_bias_frd_radps(self) -> np.ndarray:
@@ -150,6 +152,8 @@ class Imu:
         self._clock.reset()
         self._gyro.reset()
         self._accel.reset()
+        self._sums[:] = 0.0
+        self._offered = 0
 
     def sample(
         self,
@@ -161,12 +165,21 @@ class Imu:
 
         ``specific_force_frd_mps2`` is what an ideal accelerometer reads (the plant's
         non-gravitational acceleration in body axes, about (0, 0, -9.81) at rest level).
+        A reading is the mean of everything offered since the previous one, as an IMU's
+        delta-velocity / delta-angle integration gives it: a short impulse (a touchdown)
+        between two samples is felt, not aliased away.
         """
         f_true = require_vector3("specific_force_frd_mps2", specific_force_frd_mps2)
         w_true = require_vector3("truth.omega_frd_radps", truth.omega_frd_radps)
+        self._sums[:3] += f_true
+        self._sums[3:] += w_true
+        self._offered += 1
         dt = self._clock.tick(time_s)
         if dt is None:
             return None
-        gyro = w_true + self._gyro.step(dt)
-        accel = f_true + self._accel.step(dt)
+        mean = self._sums / self._offered
+        self._sums[:] = 0.0
+        self._offered = 0
+        gyro = mean[3:] + self._gyro.step(dt)
+        accel = mean[:3] + self._accel.step(dt)
         return ImuSample(float(time_s), accel, gyro)

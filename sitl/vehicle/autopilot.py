@@ -1,0 +1,267 @@
+"""The vehicle's autopilot: PX4's modules reduced to what the simulated vehicle needs.
+
+Like PX4's split of pure libraries and modules, this class only wires the pieces: the EKF
+estimates the state from the sensors, the commander owns arming, modes and failsafes, the
+navigator turns AUTO modes and missions into setpoints, the position loop and the inner
+attitude loop (ASMC by default, or the PX4-style PID cascade) fly them, the allocator mixes,
+and the land detector and battery watch. Offboard setpoints (SET_ATTITUDE_TARGET,
+SET_POSITION_TARGET_LOCAL_NED) bypass the navigator as on PX4. Commands return MAV_RESULT
+codes; events come out as STATUSTEXT-worthy text.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightstack.airframe import Airframe
+from flightstack.controllers import AttitudeTarget, Cascade
+from flightstack.controllers.catalog import build_controller
+from flightstack.estimation import Ekf
+from flightstack.geodetic import DEFAULT_FIELD_NED_GA, Home
+from flightstack.measurements import SensorReadings
+from flightstack.reference import Setpoint
+from flightstack.state import VehicleState
+from sitl.vehicle import navigator as nav
+from sitl.vehicle.battery import Battery
+from sitl.vehicle.commander import Commander, CommandResult, Event, Health, Severity
+from sitl.vehicle.land_detector import LandDetector, LandState
+from sitl.vehicle.mission_store import MissionStore
+from sitl.vehicle.modes import FlightMode
+from sitl.vehicle.params import ParamStore, vehicle_params
+
+# MAV_CMD values the commander handles (MAVLink common.xml).
+CMD_NAV_RETURN_TO_LAUNCH = 20
+CMD_NAV_LAND = 21
+CMD_NAV_TAKEOFF = 22
+CMD_DO_SET_MODE = 176
+CMD_DO_CHANGE_SPEED = 178
+CMD_DO_SET_MISSION_CURRENT = 224
+CMD_MISSION_START = 300
+CMD_COMPONENT_ARM_DISARM = 400
+FORCE_MAGIC = 21196  # param2 of COMPONENT_ARM_DISARM that forces it (PX4)
+
+SENSOR_TIMEOUT_S = 0.5  # a sensor silent this long is reported unhealthy
+OFFBOARD_TIMEOUT_S = 0.5  # an offboard setpoint older than this is not flown (PX4)
+
+
+@dataclass
+class OffboardSetpoint:
+    time_s: float
+    attitude: AttitudeTarget | None = None
+    position: Setpoint | None = None
+
+
+class Autopilot:
+    def __init__(
+        self,
+        airframe: Airframe,
+        home: Home,
+        params: ParamStore | None = None,
+        attitude_law: str = "asmc",
+        field_ned_ga: np.ndarray = DEFAULT_FIELD_NED_GA,
+    ) -> None:
+        self.airframe = airframe
+        self.home = home
+        self.params = params or vehicle_params()
+        self.commander = Commander(self.params, offboard_proof_of_life_s=0.0)
+        self.land_detector = LandDetector(
+            self.params, hover_thrust=airframe.weight_n / airframe.max_thrust_n
+        )
+        self.battery = Battery(self.params)
+        self.navigator = nav.Navigator(
+            nav.NavigatorConfig.from_params({k: float(v) for k, v in self.params.values().items()}),
+            home,
+        )
+        self.ekf = Ekf(home, field_ned_ga)
+        self.mission = MissionStore()
+        cascade: Cascade = build_controller(attitude_law, airframe)
+        self.position_loop, self.attitude_loop = cascade.position, cascade.attitude
+        self.allocator = cascade.allocator
+        self.offboard: OffboardSetpoint | None = None
+        self.target: AttitudeTarget | None = None
+        self.rotor_cmd_radps = np.zeros(4)
+        self.latest = SensorReadings(None, None, None, None)
+        self._last_seen = {"imu": -math.inf, "gps": -math.inf, "baro": -math.inf, "mag": -math.inf}
+        self._flying_mode: FlightMode | None = None
+        self._was_armed = False
+        self._takeoff_alt_m: float | None = None
+        self.nav_events: list[nav.NavEvent] = []
+        self.time_s = 0.0
+
+    # --- sensing ----------------------------------------------------------------------------
+    def sense(self, readings: SensorReadings) -> None:
+        """Feed one plant step's sensor samples to the estimator."""
+        self.ekf.update(readings)
+        merged = {}
+        for name in ("imu", "gps", "baro", "mag"):
+            sample = getattr(readings, name)
+            if sample is not None:
+                self._last_seen[name] = sample.time_s
+            merged[name] = sample if sample is not None else getattr(self.latest, name)
+        self.latest = SensorReadings(**merged)
+
+    @property
+    def estimate(self) -> VehicleState:
+        return self.ekf.state
+
+    def health(self, time_s: float) -> Health:
+        def fresh(name: str) -> bool:
+            return time_s - self._last_seen[name] < SENSOR_TIMEOUT_S
+
+        gps = self.latest.gps
+        gps_ok = fresh("gps") and gps is not None and gps.fix_type >= 3 and gps.eph_m < 3.0
+        valid = self.ekf.initialised
+        return Health(
+            gyro=fresh("imu"),
+            accel=fresh("imu"),
+            mag=fresh("mag"),
+            baro=fresh("baro"),
+            gps=gps_ok,
+            local_position_valid=valid,
+            global_position_valid=valid and gps_ok,
+            home_set=True,
+            battery_warning=self.battery.state.warning,
+        )
+
+    # --- commands ---------------------------------------------------------------------------
+    def command(self, command: int, params: tuple[float, ...], time_s: float) -> CommandResult:
+        """A COMMAND_LONG / COMMAND_INT for the autopilot; NaN params mean "default"."""
+        p = [float(v) for v in params] + [math.nan] * (7 - len(params))
+        health = self.health(time_s)
+        c = self.commander
+        if command == CMD_COMPONENT_ARM_DISARM:
+            force = math.isfinite(p[1]) and int(p[1]) == FORCE_MAGIC
+            if p[0] == 1.0:
+                return c.arm(time_s, health, force)
+            if p[0] == 0.0:
+                return c.disarm(time_s, self.land_detector.landed, force)
+            return CommandResult.DENIED
+        if command == CMD_DO_SET_MODE:
+            return c.handle_set_mode(p[0], p[1], p[2], time_s, health)
+        if command == CMD_NAV_TAKEOFF:
+            self._takeoff_alt_m = p[6] - self.home.alt_m if math.isfinite(p[6]) else None
+            return c.request_mode(FlightMode.AUTO_TAKEOFF, time_s, health)
+        if command == CMD_NAV_LAND:
+            return c.request_mode(FlightMode.AUTO_LAND, time_s, health)
+        if command == CMD_NAV_RETURN_TO_LAUNCH:
+            return c.request_mode(FlightMode.AUTO_RTL, time_s, health)
+        if command == CMD_MISSION_START:
+            if math.isfinite(p[0]) and not self.mission.set_current(int(p[0])):
+                return CommandResult.DENIED
+            valid = bool(self.mission.items)
+            return c.request_mode(FlightMode.AUTO_MISSION, time_s, health, mission_valid=valid)
+        if command == CMD_DO_SET_MISSION_CURRENT:
+            if not (math.isfinite(p[0]) and self.mission.set_current(int(p[0]))):
+                return CommandResult.DENIED
+            if self.navigator.mode is nav.NavMode.MISSION:
+                self.navigator.set_mission_current(int(p[0]))
+            return CommandResult.ACCEPTED
+        return CommandResult.UNSUPPORTED
+
+    def offboard_attitude(
+        self, q_frd_to_ned: np.ndarray, thrust_normalised: float, body_rate_frd_radps: np.ndarray,
+        time_s: float,
+    ) -> bool:  # fmt: skip
+        """SET_ATTITUDE_TARGET: attitude and normalised thrust (0..1); False if refused."""
+        q = np.asarray(q_frd_to_ned, dtype=float)
+        rates = np.nan_to_num(np.asarray(body_rate_frd_radps, dtype=float))
+        norm = float(np.linalg.norm(q)) if np.isfinite(q).all() else 0.0
+        if not (0.5 < norm < 1.5 and math.isfinite(thrust_normalised)):
+            return False
+        thrust = min(max(thrust_normalised, 0.0), 1.0) * self.airframe.max_thrust_n
+        target = AttitudeTarget(q / norm, thrust, rates)
+        self.offboard = OffboardSetpoint(time_s, attitude=target)
+        self.commander.offboard_setpoint(time_s)
+        return True
+
+    def offboard_position(self, setpoint: Setpoint, time_s: float) -> bool:
+        """SET_POSITION_TARGET_LOCAL_NED as a position/velocity/acceleration setpoint."""
+        values = (setpoint.pos_ned_m, setpoint.vel_ned_mps, setpoint.acc_ned_mps2)
+        if not all(np.isfinite(v).all() for v in values) or not math.isfinite(setpoint.yaw_rad):
+            return False
+        self.offboard = OffboardSetpoint(time_s, position=setpoint)
+        self.commander.offboard_setpoint(time_s)
+        return True
+
+    # --- the control cycle ------------------------------------------------------------------
+    def control(self, time_s: float, dt_s: float) -> np.ndarray:
+        """One autopilot cycle: commander, navigator, loops, allocation; rotor commands out."""
+        self.time_s = time_s
+        estimate = self.estimate
+        health = self.health(time_s)
+        c = self.commander
+        c.update(time_s, self.land_detector.landed, health)
+        if c.armed and (c.mode is not self._flying_mode or not self._was_armed):
+            self._enter(c.mode, time_s, estimate)
+        if not c.armed and self._was_armed:
+            self.navigator.deactivate()
+            self._flying_mode = None
+        self._was_armed = c.armed
+
+        self.target = None
+        if c.armed:
+            self.target = self._attitude_target(c.mode, time_s, estimate, dt_s)
+        if self.target is None:
+            command = np.zeros(4)
+        else:
+            wrench = self.attitude_loop.update(estimate, self.target, dt_s)
+            command = self.allocator.rotor_speeds(wrench.thrust_n, wrench.torque_frd_nm)
+            if not np.isfinite(command).all():
+                command = self.rotor_cmd_radps
+        self.rotor_cmd_radps = command
+        thrust_fraction = (
+            0.0 if self.target is None else self.target.thrust_n / self.airframe.max_thrust_n
+        )
+        self.land_detector.update(time_s, estimate, thrust_fraction, c.armed, c.mode)
+        self.battery.update(time_s, command, self.airframe)
+        for event in self.navigator.pop_events():
+            self.nav_events.append(event)
+            if isinstance(event, nav.ModeChanged) and c.mode is FlightMode.AUTO_TAKEOFF:
+                if event.mode is nav.NavMode.LOITER:  # takeoff done: hold, as PX4
+                    c.request_mode(FlightMode.AUTO_LOITER, time_s, health)
+                    self._flying_mode = FlightMode.AUTO_LOITER
+        return command
+
+    def _enter(self, mode: FlightMode, time_s: float, estimate: VehicleState) -> None:
+        navigator = self.navigator
+        if mode is FlightMode.AUTO_TAKEOFF:
+            navigator.takeoff(time_s, estimate, self._takeoff_alt_m)
+        elif mode in (FlightMode.AUTO_LOITER, FlightMode.POSCTL, FlightMode.MANUAL):
+            navigator.loiter(time_s, estimate)
+        elif mode is FlightMode.AUTO_LAND:
+            navigator.land(time_s, estimate)
+        elif mode is FlightMode.AUTO_RTL:
+            navigator.return_to_launch(time_s, estimate)
+        elif mode is FlightMode.AUTO_MISSION:
+            navigator.start_mission(time_s, estimate, self.mission.items, self.mission.current_seq)
+        elif mode is FlightMode.OFFBOARD:
+            navigator.deactivate()
+        self._flying_mode = mode
+
+    def _attitude_target(
+        self, mode: FlightMode, time_s: float, estimate: VehicleState, dt_s: float
+    ) -> AttitudeTarget | None:
+        if mode is FlightMode.OFFBOARD:
+            sp = self.offboard
+            if sp is None or time_s - sp.time_s > OFFBOARD_TIMEOUT_S:
+                return None if self.land_detector.landed else self.target
+            if sp.attitude is not None:
+                return sp.attitude
+            assert sp.position is not None
+            return self.position_loop.update(estimate, sp.position, dt_s)
+        setpoint = self.navigator.update(time_s, estimate)
+        return self.position_loop.update(estimate, setpoint, dt_s)
+
+    def pop_events(self) -> list[Event]:
+        return self.commander.pop_events()
+
+    @property
+    def landed_state(self) -> int:
+        state = self.land_detector.state
+        return int(state) if state is not LandState.UNDEFINED else int(LandState.ON_GROUND)
+
+    def statustext(self, text: str, severity: Severity = Severity.INFO) -> Event:
+        return Event(self.time_s, severity, text)

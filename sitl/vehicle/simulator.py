@@ -1,0 +1,126 @@
+"""The simulated vehicle: plant, wind and sensors in the world, the autopilot on board.
+
+``Simulator.step()`` advances one physics step (1 kHz): the sensors sample the true state,
+the autopilot's estimator takes the samples, every ``control_period_steps`` steps the
+autopilot runs its control cycle (250 Hz), and the plant integrates the rotor commands in
+the wind. Pure simulation: no sockets and no wall clock (the MAVLink server and the pacer
+wrap it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightstack.airframe import load_airframe
+from flightstack.geodetic import DEFAULT_HOME, Home
+from sitl import dynamics
+from sitl.mavlink.telemetry import VehicleSnapshot
+from sitl.plant import Plant
+from sitl.sensors import GpsNoise, SensorSuite
+from sitl.vehicle.autopilot import Autopilot
+from sitl.wind import Wind
+from sitl.wind.dryden import DrydenTurbulence
+
+# MIL-F-8785C turbulence intensity by name: W20 (m/s) = 15 / 30 / 45 kt.
+TURBULENCE_W20_MPS = {"none": 0.0, "light": 7.7, "moderate": 15.4, "severe": 23.2}
+
+
+@dataclass(frozen=True)
+class SimulatorConfig:
+    airframe: str = "iris"
+    home: Home = DEFAULT_HOME
+    wind_speed_mps: float = 0.0
+    wind_from_deg: float = 0.0
+    turbulence: str = "none"
+    gnss: str = "rtk"
+    seed: int = 1
+    attitude_law: str = "asmc"
+    dt_s: float = 0.001
+    control_period_steps: int = 4
+
+    def __post_init__(self) -> None:
+        if self.turbulence not in TURBULENCE_W20_MPS:
+            choices = ", ".join(TURBULENCE_W20_MPS)
+            raise ValueError(f"turbulence must be one of {choices}, got {self.turbulence!r}")
+        if self.gnss not in ("rtk", "standard"):
+            raise ValueError(f"gnss must be 'rtk' or 'standard', got {self.gnss!r}")
+
+
+class Simulator:
+    def __init__(self, config: SimulatorConfig) -> None:
+        self.config = config
+        airframe = load_airframe(config.airframe)
+        self.airframe = airframe
+        wind_rng, sensor_rng = np.random.default_rng(config.seed).spawn(2)
+        w20 = TURBULENCE_W20_MPS[config.turbulence]
+        turbulence = DrydenTurbulence(wind_rng, w20_mps=w20) if w20 > 0 else None
+        self.wind = Wind(config.wind_speed_mps, config.wind_from_deg, turbulence)
+        gnss = GpsNoise.rtk() if config.gnss == "rtk" else GpsNoise.standard()
+        self.sensors = SensorSuite(sensor_rng, home=config.home, gps_noise=gnss)
+        self.plant = Plant(airframe, dt_s=config.dt_s)
+        self.autopilot = Autopilot(
+            airframe, config.home, attitude_law=config.attitude_law,
+            field_ned_ga=self.sensors.mag.field_ned_ga,
+        )  # fmt: skip
+        self._command = np.zeros(dynamics.NUM_ROTORS)
+        self._steps = 0
+
+    @property
+    def time_s(self) -> float:
+        return self.plant.time_s
+
+    @property
+    def control_dt_s(self) -> float:
+        return self.config.dt_s * self.config.control_period_steps
+
+    def step(self) -> None:
+        plant = self.plant
+        truth = plant.state
+        self.autopilot.sense(
+            self.sensors.sample(plant.time_s, truth, plant.specific_force_frd_mps2)
+        )
+        if self._steps % self.config.control_period_steps == 0:
+            self._command = self.autopilot.control(plant.time_s, self.control_dt_s)
+        air = self.wind.sample(plant.time_s, plant.dt_s, truth.pos_ned_m, truth.vel_ned_mps)
+        plant.step(self._command, air.velocity_ned_mps, air.force_ned_n)
+        self._steps += 1
+
+    def snapshot(self) -> VehicleSnapshot:
+        ap = self.autopilot
+        c = ap.commander
+        bits = c.sys_status_bits(ap.health(self.time_s), self.time_s)
+        battery = ap.battery.state
+        mission = ap.mission
+        airspeed = float(
+            np.linalg.norm(self.plant.state.vel_ned_mps - self.wind.mean_velocity_ned_mps())
+        )
+        return VehicleSnapshot(
+            time_s=self.time_s,
+            estimate=ap.estimate,
+            truth=self.plant.state,
+            home=self.config.home,
+            armed=c.armed,
+            base_mode=c.base_mode,
+            custom_mode=c.custom_mode,
+            system_status=int(c.system_status),
+            landed_state=ap.landed_state,
+            sensors_present=bits.present,
+            sensors_enabled=bits.enabled,
+            sensors_health=bits.health,
+            battery_voltage_v=battery.voltage_v,
+            battery_current_a=battery.current_a,
+            battery_remaining=battery.remaining,
+            battery_consumed_mah=battery.consumed_mah,
+            thrust_fraction=0.0
+            if ap.target is None
+            else ap.target.thrust_n / self.airframe.max_thrust_n,
+            airspeed_mps=airspeed,
+            mission_seq=mission.current_seq,
+            mission_total=len(mission.items),
+            gps=ap.latest.gps,
+            imu=ap.latest.imu,
+            baro=ap.latest.baro,
+            mag=ap.latest.mag,
+        )
