@@ -1,15 +1,30 @@
-"""``sitl``: the simulated vehicle's command line."""
+"""``sitl``: the simulated vehicle, served over MAVLink like PX4 SITL instance ``--instance``.
+
+sitl [--speedup K] [--airframe NAME|FILE] [--home LAT,LON,ALT] [--wind-mps V]
+     [--wind-dir-deg D] [--turbulence none|light|moderate|severe] [--gnss rtk|standard]
+     [--seed N] [--instance I] [--attitude asmc|pid] [--duration S]
+     [--plan FILE.plan --autostart] [--json]
+sitl airframe NAME|FILE      validate an airframe file and summarise it
+sitl airframes               list the built-in airframes
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import signal
 import sys
 
 from flightstack.airframe import AirframeError, builtin_airframes, load_airframe
+from flightstack.geodetic import DEFAULT_HOME, Home
 
 
-def _airframe(args: argparse.Namespace) -> int:
+def _airframe(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="sitl airframe", description="validate an airframe")
+    parser.add_argument("airframe", help="built-in airframe name or path to a TOML file")
+    parser.add_argument("--json", action="store_true", help="print one JSON line")
+    args = parser.parse_args(argv)
     frame = load_airframe(args.airframe)
     figures = {
         "name": frame.name,
@@ -30,29 +45,148 @@ def _airframe(args: argparse.Namespace) -> int:
     return 0
 
 
-def _airframes(args: argparse.Namespace) -> int:
-    for name in builtin_airframes():
-        print(f"{name:8} {load_airframe(name).description}")
-    return 0
+def _home(text: str) -> Home:
+    try:
+        lat, lon, alt = (float(v) for v in text.split(","))
+        return Home(lat, lon, alt)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(
+            f"must be LAT,LON,ALT in degrees and metres ({exc})"
+        ) from None
+
+
+def _speedup(text: str) -> float:
+    value = float(text)
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be >= 0 (0 = as fast as possible), got {text}")
+    return value
+
+
+def _non_negative(text: str) -> float:
+    value = float(text)
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return value
+
+
+def _instance(text: str) -> int:
+    value = int(text)
+    if not 0 <= value <= 9:
+        raise argparse.ArgumentTypeError(f"must be 0..9 (PX4 SITL's port layout), got {text}")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="sitl", description=__doc__)
-    commands = parser.add_subparsers(dest="command", required=True)
-    check = commands.add_parser("airframe", help="validate an airframe file and summarise it")
-    check.add_argument("airframe", help="built-in airframe name or path to a TOML file")
-    check.add_argument("--json", action="store_true", help="print one JSON line")
-    check.set_defaults(run=_airframe)
-    listing = commands.add_parser("airframes", help="list the built-in airframes")
-    listing.set_defaults(run=_airframes)
+    parser = argparse.ArgumentParser(
+        prog="sitl", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--speedup", type=_speedup, default=1.0, help="sim time / wall time")
+    parser.add_argument(
+        "--airframe", default="iris", help=f"{', '.join(builtin_airframes())} or a TOML file"
+    )
+    parser.add_argument("--home", type=_home, default=DEFAULT_HOME, help="LAT,LON,ALT (AMSL)")
+    parser.add_argument("--wind-mps", type=_non_negative, default=0.0, help="mean wind speed")
+    parser.add_argument("--wind-dir-deg", type=float, default=0.0, help="wind from, degrees")
+    parser.add_argument(
+        "--turbulence", choices=("none", "light", "moderate", "severe"), default="none"
+    )
+    parser.add_argument("--gnss", choices=("rtk", "standard"), default="rtk")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--instance", type=_instance, default=0, help="PX4 SITL instance i")
+    parser.add_argument("--attitude", choices=("asmc", "pid"), default="asmc", help="inner loop")
+    parser.add_argument("--duration", type=_non_negative, default=0.0, help="stop after S sim s")
+    parser.add_argument("--plan", help="QGC .plan to load (with --autostart: fly it and exit)")
+    parser.add_argument("--autostart", action="store_true", help="arm, fly --plan, land, exit")
+    parser.add_argument("--json", action="store_true", help="end with one JSON line")
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+def _run(argv: list[str]) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.autostart and not args.plan:
+        parser.error("--autostart needs --plan FILE")
+    from mission.plan import PlanError, load_plan
+    from sitl.mavlink.server import VehicleServer
+    from sitl.pacing import Pacer
+    from sitl.runner import VehicleRunner, fly_plan, px4_links
+    from sitl.vehicle.simulator import Simulator, SimulatorConfig
+
     try:
-        return args.run(args)
-    except AirframeError as exc:
+        plan = load_plan(args.plan) if args.plan else None
+    except PlanError as exc:
+        print(f"sitl: error: --plan: {exc}", file=sys.stderr)
+        return 1
+    config = SimulatorConfig(
+        airframe=args.airframe, home=args.home, wind_speed_mps=args.wind_mps,
+        wind_from_deg=args.wind_dir_deg, turbulence=args.turbulence, gnss=args.gnss,
+        seed=args.seed, attitude_law=args.attitude,
+    )  # fmt: skip
+    sim = Simulator(config)
+    system_id = 1 + args.instance
+    try:
+        links = px4_links(args.instance, system_id)
+    except OSError as exc:
+        print(
+            f"sitl: error: cannot open the MAVLink ports of instance {args.instance}: {exc}",
+            file=sys.stderr,
+        )
+        return 1
+    server = VehicleServer(sim, links)
+    runner = VehicleRunner(sim, server, Pacer(args.speedup))
+    stop = {"now": False}
+    signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
+    try:
+        if plan is not None and args.autostart:
+            report = fly_plan(runner, plan.items)
+            summary = {
+                "landed": report.landed, "disarmed": report.disarmed,
+                "items_reached": report.items_reached, "items_total": report.items_total,
+                "sim_s": round(report.sim_s, 2), "wall_s": round(report.wall_s, 2),
+                "reason": report.reason,
+            }  # fmt: skip
+            if args.json:
+                print(json.dumps(summary))
+            else:
+                state = "landed and disarmed" if report.ok else f"FAILED: {report.reason}"
+                print(
+                    f"mission {args.plan}: {report.items_reached}/{report.items_total} items "
+                    f"reached, {state}; {report.sim_s:.1f} s simulated in {report.wall_s:.1f} s"
+                )
+            return 0 if report.ok else 1
+        if plan is not None:
+            sim.autopilot.mission.replace(plan.items)
+        print(
+            f"sitl: vehicle {system_id} ({config.airframe}) sending to "
+            f"127.0.0.1:{14540 + args.instance} and :14550; speedup {args.speedup:g}; Ctrl-C stops",
+            file=sys.stderr,
+        )
+        timeout = args.duration if args.duration > 0 else math.inf
+        report_run = runner.run(lambda: stop["now"], timeout)
+        if args.json:
+            print(
+                json.dumps(
+                    {"sim_s": round(report_run.sim_s, 2), "wall_s": round(report_run.wall_s, 2)}
+                )
+            )
+        return 0
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        server.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    try:
+        if argv and argv[0] == "airframe":
+            return _airframe(argv[1:])
+        if argv and argv[0] == "airframes":
+            for name in builtin_airframes():
+                print(f"{name:8} {load_airframe(name).description}")
+            return 0
+        return _run(argv)
+    except (AirframeError, ValueError) as exc:
         print(f"sitl: error: {exc}", file=sys.stderr)
         return 1
 
