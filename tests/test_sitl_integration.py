@@ -1,0 +1,243 @@
+"""The SITL vehicle against real MAVLink clients over real UDP sockets on loopback.
+
+Each test starts ``python -m sitl`` as its own process on its own PX4 SITL instance number
+(so its ports are its own), talks to it with MAVSDK 4.x or pymavlink, and stops it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import os
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil, mavwp
+
+SPEEDUP = 2.0
+
+
+@contextmanager
+def vehicle(instance: int, *extra: str):
+    process = subprocess.Popen(
+        [sys.executable, "-m", "sitl", "--instance", str(instance), "--speedup", str(SPEEDUP),
+         *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        yield process
+    finally:
+        process.terminate()
+        try:
+            process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+async def _wait_for(aiter, predicate, timeout_s: float):
+    async def first():
+        async for value in aiter:
+            if predicate(value):
+                return value
+        return None
+
+    return await asyncio.wait_for(first(), timeout_s)
+
+
+def run_async(coroutine, timeout_s: float = 240.0):
+    return asyncio.run(asyncio.wait_for(coroutine, timeout_s))
+
+
+async def _connect(instance: int):
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    await sdk.__aenter__()
+    await sdk.add_any_connection(f"udpin://0.0.0.0:{14540 + instance}")
+    drone = await sdk.first_autopilot(timeout_s=20.0)
+    assert drone is not None, "MAVSDK discovered no autopilot"
+    return sdk, drone
+
+
+def test_mavsdk_health_arm_takeoff_land_disarm():
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
+
+    async def flight():
+        sdk, drone = await _connect(3)
+        try:
+            tel, act = TelemetryAsync(drone), ActionAsync(drone)
+            await _wait_for(tel.subscribe_health_all_ok(), bool, 30)
+            await act.arm()
+            assert await _wait_for(tel.subscribe_armed(), bool, 10)
+            await act.takeoff()
+            position = await _wait_for(
+                tel.subscribe_position(), lambda p: p.relative_altitude_m > 2.2, 40
+            )
+            assert position.relative_altitude_m < 3.0  # MIS_TAKEOFF_ALT 2.5 m
+            assert await _wait_for(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 20)
+            await act.land()
+            await _wait_for(tel.subscribe_armed(), lambda armed: not armed, 60)  # auto-disarm
+            landed = await _wait_for(tel.subscribe_position(), lambda p: True, 5)
+            assert abs(landed.relative_altitude_m) < 0.3
+        finally:
+            await sdk.__aexit__(None, None, None)
+
+    with vehicle(3):
+        run_async(flight())
+
+
+def test_mavsdk_mission_raw_upload_fly_and_return():
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+    async def flight():
+        sdk, drone = await _connect(4)
+        try:
+            tel, act, mis = TelemetryAsync(drone), ActionAsync(drone), MissionRawAsync(drone)
+            await _wait_for(tel.subscribe_health_all_ok(), bool, 30)
+            home = await _wait_for(tel.subscribe_position(), lambda p: True, 10)
+            lat, lon = round(home.latitude_deg * 1e7), round(home.longitude_deg * 1e7)
+            legs = [(0, 0, 22), (180, 0, 16), (180, 180, 16), (0, 0, 20)]  # ~20 m legs, then RTL
+            items = [
+                MissionItem(
+                    seq=i,
+                    frame=2 if cmd == 20 else 6,
+                    command=cmd,
+                    current=int(i == 0),
+                    autocontinue=1,
+                    param1=0.0,
+                    param2=1.0,
+                    param3=0.0,
+                    param4=math.nan,
+                    x=0 if cmd == 20 else lat + dn,
+                    y=0 if cmd == 20 else lon + de,
+                    z=0.0 if cmd == 20 else 6.0,
+                    mission_type=0,
+                )
+                for i, (dn, de, cmd) in enumerate(legs)
+            ]
+            await mis.upload_mission(items)
+            downloaded = await mis.download_mission()
+            assert [(d.command, d.x, d.y) for d in downloaded] == [
+                (m.command, m.x, m.y) for m in items
+            ]
+            await act.arm()
+            await mis.start_mission()
+            progress = await _wait_for(
+                mis.subscribe_mission_progress(), lambda p: p.current == p.total, 200
+            )
+            assert progress.total == 4
+            await _wait_for(tel.subscribe_armed(), lambda armed: not armed, 120)
+        finally:
+            await sdk.__aexit__(None, None, None)
+
+    with vehicle(4):
+        run_async(flight())
+
+
+def test_mavsdk_offboard_attitude_and_stream_loss_failsafe():
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync
+    from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
+
+    async def flight():
+        sdk, drone = await _connect(5)
+        try:
+            tel, act, off = TelemetryAsync(drone), ActionAsync(drone), OffboardAsync(drone)
+            await _wait_for(tel.subscribe_health_all_ok(), bool, 30)
+            await act.arm()
+            await act.takeoff()
+            await _wait_for(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 40)
+            await off.set_attitude(Attitude(0.0, 0.0, 0.0, 0.52))
+            await off.start()
+            assert await _wait_for(
+                tel.subscribe_flight_mode(), lambda m: m == FlightMode.OFFBOARD, 10
+            )
+            for _ in range(30):  # 1.5 s of attitude setpoints at 20 Hz: roll right 5°
+                await off.set_attitude(Attitude(5.0, 0.0, 0.0, 0.53))
+                await asyncio.sleep(0.05)
+            attitude = await _wait_for(tel.subscribe_attitude_euler(), lambda a: True, 5)
+            assert 2.0 < attitude.roll_deg < 8.0
+            # Cut the stream without leaving offboard: the vehicle must fail safe to Hold.
+            await sdk.__aexit__(None, None, None)
+            sdk, drone = None, None
+        finally:
+            if sdk is not None:
+                await sdk.__aexit__(None, None, None)
+
+    with vehicle(5) as process:
+        run_async(flight())
+        deadline = time.monotonic() + 10
+        # The failsafe's STATUSTEXT reaches any GCS; watch it over pymavlink.
+        link = mavutil.mavlink_connection("udpin:127.0.0.1:14545", source_system=250)
+        texts = []
+        while time.monotonic() < deadline:
+            message = link.recv_match(type=["STATUSTEXT", "HEARTBEAT"], blocking=True, timeout=1)
+            if message is not None and message.get_type() == "STATUSTEXT":
+                texts.append(message.text)
+            if (
+                message is not None
+                and message.get_type() == "HEARTBEAT"
+                and message.get_srcComponent() == 1
+            ):
+                mode = mavutil.interpret_px4_mode(message.base_mode, message.custom_mode)
+                if mode in ("LOITER", "LAND", "RTL"):
+                    break
+        link.close()
+        assert mode in ("LOITER", "LAND", "RTL"), (mode, texts)
+        assert process.poll() is None  # still running
+
+
+def test_pymavlink_heartbeat_modes_arm_and_mavwp_upload(tmp_path):
+    with vehicle(6):
+        link = mavutil.mavlink_connection("udpin:127.0.0.1:14546", source_system=255)
+        try:
+            heartbeat = link.wait_heartbeat(timeout=20)
+            assert (
+                heartbeat is not None and heartbeat.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4
+            )
+            assert link.flightmode == "POSCTL"
+            # Parameters: read one by name, list them all with count and index.
+            link.param_fetch_one("MIS_TAKEOFF_ALT")
+            value = link.recv_match(type="PARAM_VALUE", blocking=True, timeout=5)
+            assert value.param_id == "MIS_TAKEOFF_ALT" and value.param_value == pytest.approx(2.5)
+            # A mission written as a QGC WPL file, uploaded with mavwp.
+            system = link.target_system  # 1 + instance, as PX4 SITL numbers its instances
+            assert system == 7
+            loader = mavwp.MAVWPLoader(target_system=system, target_component=1)
+            lat, lon = 9.6, 41.85
+            for seq, (cmd, dlat, alt) in enumerate(
+                [(22, 0.0, 5.0), (16, 0.0001, 5.0), (20, 0.0, 0.0)]
+            ):
+                loader.add(
+                    mavutil.mavlink.MAVLink_mission_item_int_message(
+                        system, 1, seq, 6 if cmd != 20 else 2, cmd, int(seq == 0), 1,
+                        0, 1, 0, math.nan, int((lat + dlat) * 1e7), int(lon * 1e7), alt, 0,
+                    )
+                )  # fmt: skip
+            link.waypoint_count_send(loader.count())
+            for _ in range(loader.count()):
+                request = link.recv_match(
+                    type=["MISSION_REQUEST_INT", "MISSION_REQUEST"], blocking=True, timeout=5
+                )
+                assert request is not None
+                link.mav.send(loader.wp(request.seq))
+            ack = link.recv_match(type="MISSION_ACK", blocking=True, timeout=5)
+            assert ack is not None and ack.type == mavutil.mavlink.MAV_MISSION_ACCEPTED
+            # Arm through mavutil, see it in the heartbeat.
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline and not link.motors_armed():
+                link.arducopter_arm()
+                link.recv_match(type="HEARTBEAT", blocking=True, timeout=1)
+            assert link.motors_armed()
+        finally:
+            link.close()
