@@ -18,6 +18,8 @@ venv: $(STAMP)
 
 demo: $(STAMP)
 	$(BIN)/python -m flightstack demo --out demo_out
+	$(BIN)/python -m sitl --plan mission/plans/demo.plan --autostart --speedup 0 \
+		--wind-mps 5 --wind-dir-deg 270 --turbulence light
 
 test: $(STAMP)
 	$(BIN)/ruff check .
