@@ -241,3 +241,60 @@ def test_pymavlink_heartbeat_modes_arm_and_mavwp_upload(tmp_path):
             assert link.motors_armed()
         finally:
             link.close()
+
+
+SHORT_PLAN = {
+    "fileType": "Plan", "version": 1, "groundStation": "test",
+    "geoFence": {"circles": [], "polygons": [], "version": 2},
+    "rallyPoints": {"points": [], "version": 2},
+    "mission": {
+        "version": 2, "firmwareType": 12, "vehicleType": 2, "cruiseSpeed": 15, "hoverSpeed": 5,
+        "globalPlanAltitudeMode": 1, "plannedHomePosition": [9.6, 41.85, 1200],
+        "items": [
+            {"type": "SimpleItem", "command": 22, "frame": 3, "autoContinue": True,
+             "doJumpId": 1, "params": [0, 0, 0, None, 9.6, 41.85, 5]},
+            {"type": "SimpleItem", "command": 16, "frame": 3, "autoContinue": True,
+             "doJumpId": 2, "params": [0, 1, 0, None, 9.6001, 41.85, 5]},
+            {"type": "SimpleItem", "command": 20, "frame": 2, "autoContinue": True,
+             "doJumpId": 3, "params": [0, 0, 0, 0, 0, 0, 0]},
+        ],
+    },
+}  # fmt: skip
+
+
+def sitl(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "sitl", *args], capture_output=True, text=True, timeout=timeout
+    )
+
+
+def test_headless_plan_autostart_flies_lands_and_exits(tmp_path):
+    import json
+
+    plan = tmp_path / "short.plan"
+    plan.write_text(json.dumps(SHORT_PLAN))
+    result = sitl("--plan", str(plan), "--autostart", "--speedup", "0", "--instance", "7", "--json")
+    assert result.returncode == 0, result.stdout + result.stderr
+    summary = json.loads(result.stdout.strip().splitlines()[-1])
+    assert summary["landed"] and summary["disarmed"]
+    assert summary["items_reached"] == summary["items_total"] == 3
+    assert summary["sim_s"] > 10 and summary["wall_s"] > 0
+
+
+@pytest.mark.parametrize(
+    ("args", "code", "named"),
+    [
+        (["--speedup", "-1"], 2, "--speedup"),
+        (["--speedup", "nan"], 2, "--speedup"),
+        (["--home", "9.6,41.8"], 2, "--home"),
+        (["--instance", "12"], 2, "--instance"),
+        (["--turbulence", "gale"], 2, "--turbulence"),
+        (["--autostart"], 2, "--plan"),
+        (["--plan", "/no/such.plan", "--autostart"], 1, "--plan"),
+        (["--airframe", "nope", "--duration", "1"], 1, "nope"),
+    ],
+)
+def test_bad_options_are_errors_that_name_the_option(args, code, named):
+    result = sitl(*args, timeout=60)
+    assert result.returncode == code
+    assert named in result.stderr
