@@ -34,6 +34,10 @@ def require_non_negative(name: str, value: float) -> float:
 
 def require_vector3(name: str, value: np.ndarray) -> np.ndarray:
     """Return ``value`` as a finite float array of shape (3,), or raise ValueError."""
+    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (3,):
+        # The sensors call this for every plant step: three scalar checks beat np.isfinite.
+        if math.isfinite(value[0]) and math.isfinite(value[1]) and math.isfinite(value[2]):
+            return value
     try:
         v = np.asarray(value, dtype=float)
     except (TypeError, ValueError):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
@@ -71,6 +72,11 @@ class VehicleSnapshot:
     mag: MagSample | None = None
     extras: dict[str, float] = field(default_factory=dict)
 
+    @cached_property
+    def geodetic(self) -> tuple[float, float, float]:
+        """The estimate's (lat_deg, lon_deg, alt_m AMSL), converted once per snapshot."""
+        return ned_to_geodetic(self.estimate.pos_ned_m, self.home)
+
     @property
     def time_boot_ms(self) -> int:
         return int(self.time_s * 1e3) & 0xFFFFFFFF
@@ -119,7 +125,7 @@ def local_position_ned(s: VehicleSnapshot) -> M.MAVLink_message:
 
 
 def global_position_int(s: VehicleSnapshot) -> M.MAVLink_message:
-    lat, lon, alt = ned_to_geodetic(s.estimate.pos_ned_m, s.home)
+    lat, lon, alt = s.geodetic
     vn, ve, vd = (int(round(v * 100)) for v in s.estimate.vel_ned_mps)
     yaw = quat_to_euler(s.estimate.q_frd_to_ned)[2]
     return M.MAVLink_global_position_int_message(

@@ -20,8 +20,11 @@ from sitl.mavlink.telemetry import VehicleSnapshot
 from sitl.plant import Plant
 from sitl.sensors import GpsNoise, SensorSuite
 from sitl.vehicle.autopilot import Autopilot
+from sitl.vehicle.commander import SysStatusBits
 from sitl.wind import Wind
 from sitl.wind.dryden import DrydenTurbulence
+
+HEALTH_PERIOD_S = 0.1  # health bits are re-derived at 10 Hz (SYS_STATUS streams at 5 Hz)
 
 # MIL-F-8785C turbulence intensity by name: W20 (m/s) = 15 / 30 / 45 kt.
 TURBULENCE_W20_MPS = {"none": 0.0, "light": 7.7, "moderate": 15.4, "severe": 23.2}
@@ -66,6 +69,7 @@ class Simulator:
         )  # fmt: skip
         self._command = np.zeros(dynamics.NUM_ROTORS)
         self._steps = 0
+        self._health_bits: tuple[float, SysStatusBits] | None = None  # (time, bits)
 
     @property
     def time_s(self) -> float:
@@ -90,7 +94,12 @@ class Simulator:
     def snapshot(self) -> VehicleSnapshot:
         ap = self.autopilot
         c = ap.commander
-        bits = c.sys_status_bits(ap.health(self.time_s), self.time_s)
+        if self._health_bits is None or self.time_s - self._health_bits[0] >= HEALTH_PERIOD_S:
+            self._health_bits = (
+                self.time_s,
+                c.sys_status_bits(ap.health(self.time_s), self.time_s),
+            )
+        bits = self._health_bits[1]
         battery = ap.battery.state
         mission = ap.mission
         airspeed = float(

@@ -1,0 +1,110 @@
+"""SITL vehicle speed: a headless AUTO mission at full speed with all telemetry encoded, and
+how well ``--speedup 10`` holds simulation time to ten times the wall clock with a live
+MAVSDK client.
+
+    python tools/bench_vehicle.py [--skip-speedup]
+
+The last line is one JSON object with ``headless_rtf`` and ``speedup10_error_pct``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from mission.plan import load_plan
+from sitl.mavlink.link import Link
+from sitl.mavlink.server import VehicleServer
+from sitl.mavlink.telemetry import GCS_RATES_HZ, ONBOARD_RATES_HZ
+from sitl.mavlink.transport import LoopbackTransport
+from sitl.pacing import Pacer
+from sitl.runner import VehicleRunner, fly_plan
+from sitl.vehicle.simulator import Simulator, SimulatorConfig
+
+PLAN = Path(__file__).resolve().parents[1] / "mission" / "plans" / "demo.plan"
+
+
+def headless_rtf() -> dict[str, float]:
+    """Fly the demo plan flat out; both PX4 links encode every stream into loopback pipes."""
+    sim = Simulator(SimulatorConfig())
+    links = [
+        Link("onboard", LoopbackTransport.pair()[0], 1, rates_hz=dict(ONBOARD_RATES_HZ)),
+        Link("gcs", LoopbackTransport.pair()[0], 1, rates_hz=dict(GCS_RATES_HZ)),
+    ]
+    server = VehicleServer(sim, links)
+    report = fly_plan(VehicleRunner(sim, server, Pacer(0.0)), load_plan(PLAN).items)
+    sent = sum(link.stats.sent for link in links)
+    return {
+        "headless_rtf": round(report.sim_s / report.wall_s, 2),
+        "headless_sim_s": round(report.sim_s, 1),
+        "headless_wall_s": round(report.wall_s, 2),
+        "headless_messages_per_sim_s": round(sent / report.sim_s, 1),
+        "headless_mission_ok": report.ok,
+    }
+
+
+async def _watch_sim_time(seconds: float) -> tuple[float, float]:
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+    config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    async with Mavsdk(config) as sdk:
+        await sdk.add_any_connection("udpin://0.0.0.0:14548")
+        drone = await sdk.first_autopilot(timeout_s=20.0)
+        if drone is None:
+            raise RuntimeError("MAVSDK found no autopilot")
+        telemetry = TelemetryAsync(drone)
+        first: tuple[float, float] | None = None
+        async for imu in telemetry.subscribe_imu():  # HIGHRES_IMU, stamped in sim time
+            now = time.monotonic()
+            if first is None:
+                first = (now, imu.timestamp_us * 1e-6)
+            elif now - first[0] >= seconds:
+                return now - first[0], imu.timestamp_us * 1e-6 - first[1]
+    raise RuntimeError("telemetry stopped")
+
+
+def speedup10_error(seconds: float = 10.0) -> dict[str, float]:
+    process = subprocess.Popen(
+        [sys.executable, "-m", "sitl", "--instance", "8", "--speedup", "10"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        wall, sim = asyncio.run(_watch_sim_time(seconds))
+    finally:
+        process.terminate()
+        process.wait(timeout=10)
+    achieved = sim / wall
+    return {
+        "speedup10_achieved": round(achieved, 2),
+        "speedup10_error_pct": round(abs(achieved - 10.0) / 10.0 * 100, 1),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--skip-speedup", action="store_true", help="headless figure only")
+    args = parser.parse_args(argv)
+    figures = headless_rtf()
+    print(
+        f"headless mission: {figures['headless_sim_s']} s simulated in "
+        f"{figures['headless_wall_s']} s = {figures['headless_rtf']}x real time "
+        f"({figures['headless_messages_per_sim_s']} MAVLink messages per simulated second)"
+    )
+    if not args.skip_speedup:
+        figures.update(speedup10_error())
+        print(
+            f"--speedup 10 with a live MAVSDK client: {figures['speedup10_achieved']}x "
+            f"({figures['speedup10_error_pct']} % off)"
+        )
+    print(json.dumps(figures))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
