@@ -2,8 +2,13 @@ import copy
 import tomllib
 
 import pytest
+from hypothesis import settings
 
 from flightstack.airframe import AIRFRAME_DIR, load_airframe
+
+# Property tests explore the same examples on every run: the suite is deterministic.
+settings.register_profile("deterministic", derandomize=True)
+settings.load_profile("deterministic")
 
 
 @pytest.fixture(scope="session")

@@ -76,7 +76,19 @@ class Link:
                     continue
                 self.stats.received += 1
                 messages.append((message, address))
+            self._drop_partial_frame()
         return messages
+
+    def _drop_partial_frame(self) -> None:
+        """A MAVLink frame never spans UDP datagrams: whatever is left unparsed at the end of
+        one is garbage, and must not swallow the frames of the next."""
+        mav = self.mav
+        if mav.buf_len() > 0:
+            self.stats.bad_frames += 1
+            mav.buf = bytearray()
+            mav.buf_index = 0
+            mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+            mav.have_prefix_error = False
 
     def _fresh_parser(self) -> mavlink2.MAVLink:
         mav = mavlink2.MAVLink(
