@@ -3,6 +3,7 @@
 import dataclasses
 import math
 
+import flying
 import numpy as np
 import pytest
 
@@ -17,12 +18,11 @@ from flightstack.controllers.pid import (
     pid_controller,
 )
 from flightstack.frames import quat_from_axis_angle, quat_from_euler, quat_multiply, quat_to_euler
-from flightstack.reference import Helix, Hover, Setpoint
+from flightstack.reference import Hover, Setpoint
 from flightstack.state import VehicleState
 from sitl import dynamics
 from sitl.closed_loop import run_closed_loop
 from sitl.plant import Plant
-from sitl.wind import Wind
 
 DT_S = 0.004
 PX4_DEFAULTS = {
@@ -284,21 +284,12 @@ def test_non_finite_inputs_hold_the_output_and_spare_the_integrators(iris):
 
 # --- closed loop with the plant -----------------------------------------------------------
 
-HELIX = Helix((-3.0, 0.0, -5.0), radius_m=3.0, period_s=20.0, start_s=2.0)
+HELIX = flying.HELIX
 EVAL_AFTER_S = 7.0
 
 
 def fly(airframe, reference, duration_s, wind_mps=0.0, seed=3):
-    x = np.zeros(dynamics.STATE_SIZE)
-    x[dynamics.POS] = (0.0, 0.0, -5.0)
-    x[dynamics.QUAT] = (1.0, 0.0, 0.0, 0.0)
-    x[dynamics.ROTORS] = airframe.hover_rotor_speed_radps
-    wind = None
-    if wind_mps:
-        rng = np.random.default_rng(seed)
-        wind = Wind.from_config(wind_mps, 270.0, turbulence=True, gust=False, rng=rng)
-    controller = pid_controller(airframe)
-    return run_closed_loop(Plant(airframe, 0.001, x), controller, reference, duration_s, wind)
+    return flying.fly(pid_controller(airframe), airframe, reference, duration_s, wind_mps, seed)
 
 
 @pytest.fixture(scope="module")

@@ -4,6 +4,7 @@ gains, robustness and flight."""
 import dataclasses
 import math
 
+import flying
 import numpy as np
 import pytest
 
@@ -22,7 +23,6 @@ from flightstack.state import VehicleState
 from sitl import dynamics
 from sitl.closed_loop import run_closed_loop
 from sitl.plant import Plant
-from sitl.wind import Wind
 
 DT_S = 0.004
 
@@ -191,21 +191,13 @@ def test_non_finite_inputs_hold_the_output_and_spare_the_state(iris):
 
 # --- closed loop with the plant -----------------------------------------------------------
 
-HELIX = Helix((-3.0, 0.0, -5.0), radius_m=3.0, period_s=20.0, start_s=2.0)
+HELIX = flying.HELIX
 EVAL_AFTER_S = 7.0
 
 
 def fly(airframe, reference, duration_s, wind_mps=0.0, seed=3, gains=None):
-    x = np.zeros(dynamics.STATE_SIZE)
-    x[dynamics.POS] = (0.0, 0.0, -5.0)
-    x[dynamics.QUAT] = (1.0, 0.0, 0.0, 0.0)
-    x[dynamics.ROTORS] = airframe.hover_rotor_speed_radps
-    wind = None
-    if wind_mps:
-        rng = np.random.default_rng(seed)
-        wind = Wind.from_config(wind_mps, 270.0, turbulence=True, gust=False, rng=rng)
     controller = se3_controller(airframe, gains)
-    return run_closed_loop(Plant(airframe, 0.001, x), controller, reference, duration_s, wind)
+    return flying.fly(controller, airframe, reference, duration_s, wind_mps, seed)
 
 
 @pytest.fixture(scope="module")
