@@ -214,29 +214,33 @@ class VehicleServer:
     # --- sending ----------------------------------------------------------------------------
     def publish(self) -> None:
         """Send whatever is due on each link now: streams, events, queued parameters."""
-        snapshot = self.sim.snapshot()
         autopilot = self.sim.autopilot
         texts = [telemetry.statustext(int(e.severity), e.text) for e in autopilot.pop_events()]
+        changed = False
         for event in autopilot.nav_events:
             if isinstance(event, nav.ItemReached):
                 self._reached.append((event.seq, ITEM_REACHED_REPEATS))
                 self.items_reached.append(event.seq)
-            if isinstance(event, nav.CurrentChanged) and autopilot.mission.set_current(event.seq):
-                snapshot.mission_seq = event.seq
+            if isinstance(event, nav.CurrentChanged):
+                changed |= autopilot.mission.set_current(event.seq)
         autopilot.nav_events.clear()
         reached = [M.MAVLink_mission_item_reached_message(seq) for seq, _ in self._reached]
         self._reached = [(s, n - 1) for s, n in self._reached if n > 1]
-        changed = any(m.clear_changed() for m in self.missions)
-        for link in self.links:
+        changed |= any(m.clear_changed() for m in self.missions)
+        due = [(link, link.due(self.sim.time_s)) for link in self.links]
+        self._send_queued_params(limit=50)
+        if not (texts or reached or changed or any(names for _, names in due)):
+            return  # nothing to say: skip building the snapshot
+        snapshot = self.sim.snapshot()
+        for link, names in due:
             for message in texts + reached:
                 link.send(message)
             if changed:
                 link.send(telemetry.mission_current(snapshot))
-            for name in link.due(snapshot.time_s):
+            for name in names:
                 message = telemetry.BUILDERS[name](snapshot)
                 if message is not None:
                     link.send(message)
-        self._send_queued_params(limit=50)
 
     def _send_queued_params(self, limit: int) -> None:
         params = self.sim.autopilot.params

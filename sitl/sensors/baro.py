@@ -114,10 +114,10 @@ class Baro:
 
     def sample(self, time_s: float, truth: VehicleState) -> BaroSample | None:
         """Reading at ``time_s`` if one is due, else None."""
-        pos = require_vector3("truth.pos_ned_m", truth.pos_ned_m)
         dt = self._clock.tick(time_s)
         if dt is None:
-            return None
+            return None  # nothing to read: the truth is checked only when it is used
+        pos = require_vector3("truth.pos_ned_m", truth.pos_ned_m)
         alt_m = self.home.alt_m - float(pos[2])  # NED: down is positive
         pressure_true = isa_pressure_pa(alt_m)
         n = self.noise

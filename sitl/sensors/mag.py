@@ -104,12 +104,12 @@ class Magnetometer:
 
     def sample(self, time_s: float, truth: VehicleState) -> MagSample | None:
         """Reading at ``time_s`` if one is due, else None."""
+        dt = self._clock.tick(time_s)
+        if dt is None:
+            return None  # nothing to read: the truth is checked only when it is used
         q = np.asarray(truth.q_frd_to_ned, dtype=float)
         if q.shape != (4,) or not np.all(np.isfinite(q)):
             raise ValueError(f"truth.q_frd_to_ned must be a finite 4-vector, got {q!r}")
-        dt = self._clock.tick(time_s)
-        if dt is None:
-            return None
         n = self.noise
         if dt > 0.0:
             tau = n.bias_correlation_time_s

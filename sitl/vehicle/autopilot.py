@@ -43,6 +43,8 @@ CMD_MISSION_START = 300
 CMD_COMPONENT_ARM_DISARM = 400
 FORCE_MAGIC = 21196  # param2 of COMPONENT_ARM_DISARM that forces it (PX4)
 
+LAND_DETECTOR_PERIOD_S = 0.02  # PX4's land detector runs at 50 Hz (LandDetector.h)
+BATTERY_PERIOD_S = 0.04  # the pack changes slowly: 25 Hz coulomb counting is plenty
 SENSOR_TIMEOUT_S = 0.5  # a sensor silent this long is reported unhealthy
 OFFBOARD_TIMEOUT_S = 0.5  # an offboard setpoint older than this is not flown (PX4)
 
@@ -90,6 +92,8 @@ class Autopilot:
         self._takeoff_alt_m: float | None = None
         self.nav_events: list[nav.NavEvent] = []
         self.time_s = 0.0
+        self._next_land_check_s = 0.0
+        self._next_battery_s = 0.0
 
     # --- sensing ----------------------------------------------------------------------------
     def sense(self, readings: SensorReadings) -> None:
@@ -212,11 +216,15 @@ class Autopilot:
             if not np.isfinite(command).all():
                 command = self.rotor_cmd_radps
         self.rotor_cmd_radps = command
-        thrust_fraction = (
-            0.0 if self.target is None else self.target.thrust_n / self.airframe.max_thrust_n
-        )
-        self.land_detector.update(time_s, estimate, thrust_fraction, c.armed, c.mode)
-        self.battery.update(time_s, command, self.airframe)
+        if time_s >= self._next_land_check_s:
+            self._next_land_check_s = time_s + LAND_DETECTOR_PERIOD_S
+            thrust = (
+                0.0 if self.target is None else self.target.thrust_n / self.airframe.max_thrust_n
+            )
+            self.land_detector.update(time_s, estimate, thrust, c.armed, c.mode)
+        if time_s >= self._next_battery_s:
+            self._next_battery_s = time_s + BATTERY_PERIOD_S
+            self.battery.update(time_s, command, self.airframe)
         for event in self.navigator.pop_events():
             self.nav_events.append(event)
             if isinstance(event, nav.ModeChanged) and c.mode is FlightMode.AUTO_TAKEOFF:
