@@ -59,3 +59,18 @@ def require_longitude(name: str, lon_deg: float) -> float:
     if not -180.0 <= v <= 180.0:
         raise ValueError(f"{name} must be in [-180, 180] degrees, got {lon_deg!r}")
     return v
+
+
+_add_reduce = np.add.reduce
+
+
+def all_finite(*values: np.ndarray | float) -> bool:
+    """True when every number in ``values`` (floats or arrays) is finite.
+
+    One sum instead of one ``isfinite`` per array: NaN and ±inf survive a sum, and a sum that
+    overflows is (rightly) not trusted either. The controllers call this at 250 Hz.
+    """
+    total = 0.0
+    for value in values:
+        total += value if type(value) is float else float(_add_reduce(value, axis=None))
+    return math.isfinite(total)

@@ -20,6 +20,7 @@ from typing import Protocol
 import numpy as np
 
 from flightstack.allocation import Allocator
+from flightstack.checks import all_finite
 from flightstack.reference import Setpoint
 from flightstack.state import VehicleState
 
@@ -68,21 +69,12 @@ class Controller(Protocol):
 
 
 def _finite_state(s: VehicleState) -> bool:
-    return bool(
-        np.isfinite(s.pos_ned_m).all()
-        and np.isfinite(s.vel_ned_mps).all()
-        and np.isfinite(s.q_frd_to_ned).all()
-        and np.isfinite(s.omega_frd_radps).all()
-    )
+    return all_finite(s.pos_ned_m, s.vel_ned_mps, s.q_frd_to_ned, s.omega_frd_radps)
 
 
 def _finite_setpoint(s: Setpoint) -> bool:
-    return bool(
-        np.isfinite(s.pos_ned_m).all()
-        and np.isfinite(s.vel_ned_mps).all()
-        and np.isfinite(s.acc_ned_mps2).all()
-        and math.isfinite(s.yaw_rad)
-        and math.isfinite(s.yaw_rate_radps)
+    return all_finite(
+        s.pos_ned_m, s.vel_ned_mps, s.acc_ned_mps2, float(s.yaw_rad), float(s.yaw_rate_radps)
     )
 
 

@@ -38,6 +38,7 @@ import numpy as np
 
 from flightstack.airframe import STANDARD_GRAVITY_MPS2, Airframe
 from flightstack.allocation import Allocator
+from flightstack.checks import all_finite
 from flightstack.controllers import AttitudeTarget, Cascade, Wrench
 from flightstack.controllers.geometry import desired_attitude
 from flightstack.frames import quat_conjugate, quat_multiply, quat_to_dcm
@@ -168,10 +169,6 @@ def _valid_dt(dt_s: float) -> bool:
     return isinstance(dt_s, int | float) and math.isfinite(dt_s) and dt_s > 0.0
 
 
-def _finite(*arrays: np.ndarray) -> bool:
-    return all(bool(np.isfinite(a).all()) for a in arrays)
-
-
 def constrain_xy(v0: np.ndarray, v1: np.ndarray, limit: float) -> np.ndarray:
     """PX4 ``ControlMath::constrainXY``: v0 + v1 limited in norm, keeping v0 first."""
     total = v0 + v1
@@ -242,7 +239,7 @@ class PidPosition:
         pos, vel = estimate.pos_ned_m, estimate.vel_ned_mps
         inputs = (pos, vel, estimate.q_frd_to_ned, setpoint.pos_ned_m, setpoint.vel_ned_mps)
         yaw_ok = math.isfinite(setpoint.yaw_rad) and math.isfinite(setpoint.yaw_rate_radps)
-        if not (_valid_dt(dt_s) and yaw_ok and _finite(*inputs, setpoint.acc_ned_mps2)):
+        if not (_valid_dt(dt_s) and yaw_ok and all_finite(*inputs, setpoint.acc_ned_mps2)):
             return self._last  # hold; integrators and filters untouched
         g = self.gains
 
@@ -430,7 +427,7 @@ class PidAttitude:
 
     def update(self, estimate: VehicleState, target: AttitudeTarget, dt_s: float) -> Wrench:
         q, omega = estimate.q_frd_to_ned, estimate.omega_frd_radps
-        ok = _finite(q, omega, target.q_frd_to_ned, target.body_rate_frd_radps)
+        ok = all_finite(q, omega, target.q_frd_to_ned, target.body_rate_frd_radps)
         if not (_valid_dt(dt_s) and ok and math.isfinite(target.thrust_n)):
             return self._last  # hold; integrator and filters untouched
         g = self.gains

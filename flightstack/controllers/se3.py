@@ -33,6 +33,7 @@ import numpy as np
 
 from flightstack.airframe import Airframe
 from flightstack.allocation import Allocator
+from flightstack.checks import all_finite
 from flightstack.controllers import AttitudeTarget, Cascade, Wrench
 from flightstack.controllers.geometry import GRAVITY_NED, desired_attitude, limit_tilt
 from flightstack.frames import quat_to_dcm
@@ -105,10 +106,6 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
-def _finite(*arrays: np.ndarray) -> bool:
-    return all(bool(np.isfinite(a).all()) for a in arrays)
-
-
 def _valid_dt(dt_s: float) -> bool:
     return isinstance(dt_s, int | float) and math.isfinite(dt_s) and dt_s > 0.0
 
@@ -137,7 +134,7 @@ class Se3Position:
         arrays = (estimate.pos_ned_m, estimate.vel_ned_mps, estimate.q_frd_to_ned)
         arrays += (sp.pos_ned_m, sp.vel_ned_mps, sp.acc_ned_mps2, sp.jerk_ned_mps3)
         yaw_ok = math.isfinite(sp.yaw_rad) and math.isfinite(sp.yaw_rate_radps)
-        if not (_valid_dt(dt_s) and yaw_ok and _finite(*arrays)):
+        if not (_valid_dt(dt_s) and yaw_ok and all_finite(*arrays)):
             return self._last  # hold; the integral is untouched
         e_x = estimate.pos_ned_m - sp.pos_ned_m
         e_v = estimate.vel_ned_mps - sp.vel_ned_mps
@@ -191,7 +188,9 @@ class Se3Attitude:
 
     def update(self, estimate: VehicleState, target: AttitudeTarget, dt_s: float) -> Wrench:
         omega = estimate.omega_frd_radps
-        ok = _finite(estimate.q_frd_to_ned, omega, target.q_frd_to_ned, target.body_rate_frd_radps)
+        ok = all_finite(
+            estimate.q_frd_to_ned, omega, target.q_frd_to_ned, target.body_rate_frd_radps
+        )
         if not (_valid_dt(dt_s) and ok and math.isfinite(target.thrust_n)):
             return self._last
         r = quat_to_dcm(estimate.q_frd_to_ned / np.linalg.norm(estimate.q_frd_to_ned))

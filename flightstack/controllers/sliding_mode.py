@@ -58,6 +58,7 @@ import numpy as np
 
 from flightstack.airframe import Airframe
 from flightstack.allocation import Allocator
+from flightstack.checks import all_finite
 from flightstack.controllers import AttitudeTarget, Cascade, Wrench
 from flightstack.controllers.fuzzy import FuzzySystem
 from flightstack.controllers.geometry import (
@@ -363,10 +364,6 @@ def smc_gains(boundary_layer: tuple[float, float] | None = None) -> SlidingModeG
 # --- the loops ------------------------------------------------------------------------------
 
 
-def _finite(*arrays: np.ndarray | float) -> bool:
-    return bool(np.isfinite(np.concatenate([np.ravel(a) for a in arrays])).all())
-
-
 class SlidingModePosition:
     """Outer loop: setpoint → AttitudeTarget by sliding mode on (N, E, D) (4.8–4.22, NED)."""
 
@@ -389,7 +386,7 @@ class SlidingModePosition:
 
     def update(self, estimate: VehicleState, setpoint: Setpoint, dt_s: float) -> AttitudeTarget:
         q = estimate.q_frd_to_ned
-        inputs_ok = _finite(
+        inputs_ok = all_finite(
             estimate.pos_ned_m, estimate.vel_ned_mps, q, setpoint.pos_ned_m,
             setpoint.vel_ned_mps, setpoint.acc_ned_mps2, setpoint.jerk_ned_mps3,
             setpoint.yaw_rad, setpoint.yaw_rate_radps, dt_s,
@@ -415,7 +412,7 @@ class SlidingModePosition:
         thrust = max(float(-force @ rot[:, 2]), 0.0)  # what the current tilt can deliver
         q_d = desired_attitude(force, setpoint.yaw_rad)
         rate_ff = self._rate_feed_forward(force, q_d, setpoint)
-        if not (_finite(q_d, thrust, rate_ff) and np.isfinite(r).all()):
+        if not (all_finite(q_d, thrust, rate_ff) and np.isfinite(r).all()):
             return self._last
         self.surface.commit()
         saturated = np.abs(acc_limited - acc) > 1e-9
@@ -462,7 +459,7 @@ class SlidingModeAttitude:
 
     def update(self, estimate: VehicleState, target: AttitudeTarget, dt_s: float) -> Wrench:
         w = estimate.omega_frd_radps
-        inputs_ok = _finite(
+        inputs_ok = all_finite(
             estimate.q_frd_to_ned, w, target.q_frd_to_ned, target.thrust_n,
             target.body_rate_frd_radps, dt_s,
         )  # fmt: skip
