@@ -3,7 +3,7 @@
 sitl [--speedup K] [--airframe NAME|FILE] [--home LAT,LON,ALT] [--wind-mps V]
      [--wind-dir-deg D] [--turbulence none|light|moderate|severe] [--gnss rtk|standard]
      [--seed N] [--instance I] [--attitude asmc|pid] [--duration S]
-     [--plan FILE.plan --autostart] [--json]
+     [--plan FILE.plan --autostart] [--log DIR] [--json]
 sitl airframe NAME|FILE      validate an airframe file and summarise it
 sitl airframes               list the built-in airframes
 """
@@ -15,6 +15,7 @@ import json
 import math
 import signal
 import sys
+from pathlib import Path
 
 from flightstack.airframe import AirframeError, builtin_airframes, load_airframe
 from flightstack.geodetic import DEFAULT_HOME, Home
@@ -95,6 +96,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--instance", type=_instance, default=0, help="PX4 SITL instance i")
     parser.add_argument("--attitude", choices=("asmc", "pid"), default="asmc", help="inner loop")
     parser.add_argument("--duration", type=_non_negative, default=0.0, help="stop after S sim s")
+    parser.add_argument(
+        "--log",
+        metavar="DIR",
+        help="write each link's traffic to DIR/<link>.tlog (MAVProxy format)",
+    )
     parser.add_argument("--plan", help="QGC .plan to load (with --autostart: fly it and exit)")
     parser.add_argument("--autostart", action="store_true", help="arm, fly --plan, land, exit")
     parser.add_argument("--json", action="store_true", help="end with one JSON line")
@@ -132,6 +138,18 @@ def _run(argv: list[str]) -> int:
             file=sys.stderr,
         )
         return 1
+    writers = []
+    if args.log:
+        from sitl.mavlink.tlog import TlogWriter
+
+        try:
+            for link in links:
+                writer = TlogWriter(Path(args.log) / f"{link.name}.tlog", lambda: sim.time_s)
+                link.recorder = writer.write
+                writers.append(writer)
+        except OSError as exc:
+            print(f"sitl: error: --log: cannot write to {args.log}: {exc}", file=sys.stderr)
+            return 1
     server = VehicleServer(sim, links)
     runner = VehicleRunner(sim, server, Pacer(args.speedup))
     stop = {"now": False}
@@ -174,6 +192,8 @@ def _run(argv: list[str]) -> int:
         return 0
     finally:
         server.close()
+        for writer in writers:
+            writer.close()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -298,3 +298,28 @@ def test_bad_options_are_errors_that_name_the_option(args, code, named):
     result = sitl(*args, timeout=60)
     assert result.returncode == code
     assert named in result.stderr
+
+
+def test_log_writes_tlogs_that_pymavlink_reads(tmp_path):
+    import json
+
+    plan = tmp_path / "short.plan"
+    plan.write_text(json.dumps(SHORT_PLAN))
+    logs = tmp_path / "logs"
+    result = sitl(
+        "--plan", str(plan), "--autostart", "--speedup", "0", "--instance", "9",
+        "--log", str(logs), "--json",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    sim_s = json.loads(result.stdout.strip().splitlines()[-1])["sim_s"]
+    log = mavutil.mavlink_connection(str(logs / "gcs.tlog"))
+    counts: dict[str, int] = {}
+    stamps = []
+    while (message := log.recv_match()) is not None:
+        counts[message.get_type()] = counts.get(message.get_type(), 0) + 1
+        stamps.append(message._timestamp)
+    log.close()
+    assert abs(counts["HEARTBEAT"] - sim_s) <= 2  # 1 Hz in simulation time
+    assert counts["GLOBAL_POSITION_INT"] > 10 * sim_s
+    assert counts.get("MISSION_ITEM_REACHED", 0) >= 3
+    assert stamps == sorted(stamps) and stamps[-1] - stamps[0] == pytest.approx(sim_s, abs=1.0)

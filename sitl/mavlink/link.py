@@ -7,6 +7,7 @@ random payloads, unknown messages) are counted and dropped: they never raise.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -33,13 +34,15 @@ class Stream:
 class _TransportFile:
     """The file-like sink pymavlink's ``MAVLink`` writes packed frames to."""
 
-    def __init__(self, transport: Transport, stats: LinkStats) -> None:
-        self.transport = transport
-        self.stats = stats
+    def __init__(self, link: Link) -> None:
+        self.link = link
 
     def write(self, data: bytes) -> None:
-        self.transport.send(bytes(data))
-        self.stats.sent += 1
+        frame = bytes(data)
+        self.link.transport.send(frame)
+        self.link.stats.sent += 1
+        if self.link.recorder is not None:
+            self.link.recorder(frame)
 
 
 @dataclass
@@ -50,12 +53,10 @@ class Link:
     component_id: int = 1
     rates_hz: dict[str, float] = field(default_factory=dict)  # message name -> default rate
     stats: LinkStats = field(default_factory=LinkStats)
+    recorder: Callable[[bytes], None] | None = None  # every frame sent and received (tlog)
 
     def __post_init__(self) -> None:
-        self.mav = mavlink2.MAVLink(
-            _TransportFile(self.transport, self.stats), self.system_id, self.component_id
-        )
-        self.mav.robust_parsing = True
+        self.mav = self._fresh_parser()
         self.streams: dict[str, Stream] = {
             name: Stream(1.0 / rate) for name, rate in self.rates_hz.items() if rate > 0
         }
@@ -76,6 +77,8 @@ class Link:
                     continue
                 self.stats.received += 1
                 messages.append((message, address))
+                if self.recorder is not None:
+                    self.recorder(bytes(message.get_msgbuf()))
             self._drop_partial_frame()
         return messages
 
@@ -91,11 +94,10 @@ class Link:
             mav.have_prefix_error = False
 
     def _fresh_parser(self) -> mavlink2.MAVLink:
-        mav = mavlink2.MAVLink(
-            _TransportFile(self.transport, self.stats), self.system_id, self.component_id
-        )
+        mav = mavlink2.MAVLink(_TransportFile(self), self.system_id, self.component_id)
         mav.robust_parsing = True
-        mav.seq = self.mav.seq
+        if hasattr(self, "mav"):
+            mav.seq = self.mav.seq
         return mav
 
     def send(self, message: mavlink2.MAVLink_message) -> None:
