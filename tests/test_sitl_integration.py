@@ -144,6 +144,49 @@ def test_mavsdk_mission_raw_upload_fly_and_return():
         run_async(flight())
 
 
+def test_mavsdk_mission_plugin_with_speed_camera_and_return():
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+    async def flight():
+        sdk, drone = await _connect(2)
+        try:
+            tel, act, mis = TelemetryAsync(drone), ActionAsync(drone), MissionAsync(drone)
+            await _wait_for(tel.subscribe_health_all_ok(), bool, 30)
+            home = await _wait_for(tel.subscribe_position(), lambda p: True, 10)
+
+            def item(d_north_m, d_east_m, camera=MissionItem.CameraAction.NONE):
+                return MissionItem(
+                    latitude_deg=home.latitude_deg + d_north_m / 111_320.0,
+                    longitude_deg=home.longitude_deg + d_east_m / 109_800.0,
+                    relative_altitude_m=6.0, speed_m_s=4.0, is_fly_through=False,
+                    gimbal_pitch_deg=math.nan, gimbal_yaw_deg=math.nan, camera_action=camera,
+                    loiter_time_s=math.nan, camera_photo_interval_s=math.nan,
+                    acceptance_radius_m=1.0, yaw_deg=math.nan, camera_photo_distance_m=5.0,
+                    vehicle_action=MissionItem.VehicleAction.NONE,
+                )  # fmt: skip
+
+            plan = MissionPlan([
+                item(15, 0, MissionItem.CameraAction.START_PHOTO_DISTANCE),
+                item(15, 15, MissionItem.CameraAction.STOP_PHOTO_DISTANCE),
+            ])  # fmt: skip
+            await mis.set_return_to_launch_after_mission(True)
+            await mis.upload_mission(plan)
+            await act.arm()
+            await mis.start_mission()
+            await _wait_for(mis.subscribe_mission_progress(), lambda p: p.current == p.total, 150)
+            assert await mis.is_mission_finished()
+            await _wait_for(tel.subscribe_armed(), lambda armed: not armed, 120)
+            landed = await _wait_for(tel.subscribe_position(), lambda p: True, 5)
+            assert abs(landed.latitude_deg - home.latitude_deg) * 111_320 < 2.0  # back home
+        finally:
+            await sdk.__aexit__(None, None, None)
+
+    with vehicle(2):
+        run_async(flight())
+
+
 def test_mavsdk_offboard_attitude_and_stream_loss_failsafe():
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync
