@@ -131,8 +131,10 @@ class Se3Position:
 
     def update(self, estimate: VehicleState, setpoint: Setpoint, dt_s: float) -> AttitudeTarget:
         sp = setpoint
-        arrays = (estimate.pos_ned_m, estimate.vel_ned_mps, estimate.q_frd_to_ned)
-        arrays += (sp.pos_ned_m, sp.vel_ned_mps, sp.acc_ned_mps2, sp.jerk_ned_mps3)
+        arrays = (
+            estimate.pos_ned_m, estimate.vel_ned_mps, estimate.q_frd_to_ned,
+            sp.pos_ned_m, sp.vel_ned_mps, sp.acc_ned_mps2, sp.jerk_ned_mps3,
+        )  # fmt: skip
         yaw_ok = math.isfinite(sp.yaw_rad) and math.isfinite(sp.yaw_rate_radps)
         if not (_valid_dt(dt_s) and yaw_ok and all_finite(*arrays)):
             return self._last  # hold; the integral is untouched

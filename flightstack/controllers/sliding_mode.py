@@ -517,6 +517,8 @@ def smc_controller(
         ):
             raise ValueError("boundary_layer applies to FixedGain switching laws only")
         layers = smc_gains(boundary_layer)
+        assert isinstance(layers.switching_pos, FixedGain)
+        assert isinstance(layers.switching_att, FixedGain)
         gains = replace(
             gains,
             switching_pos=replace(

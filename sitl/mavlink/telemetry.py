@@ -13,6 +13,7 @@ from functools import cached_property
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
+from pymavlink.dialects.v20.common import MAVLink_message
 
 from flightstack.frames import quat_to_euler
 from flightstack.geodetic import Home, ned_to_geodetic
@@ -94,37 +95,37 @@ def _heading_cdeg(yaw_rad: float) -> int:
     return int(round(math.degrees(yaw_rad) % 360.0 * 100)) % 36000
 
 
-def heartbeat(s: VehicleSnapshot) -> M.MAVLink_message:
+def heartbeat(s: VehicleSnapshot) -> MAVLink_message:
     return M.MAVLink_heartbeat_message(
         M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, s.base_mode, s.custom_mode, s.system_status, 3
     )
 
 
-def autopilot_version(system_id: int) -> M.MAVLink_message:
+def autopilot_version(system_id: int) -> MAVLink_message:
     return M.MAVLink_autopilot_version_message(
         PX4_CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x26AC, 0x0011,
         0x4C4F43555354 + system_id,
     )  # fmt: skip
 
 
-def attitude(s: VehicleSnapshot) -> M.MAVLink_message:
+def attitude(s: VehicleSnapshot) -> MAVLink_message:
     roll, pitch, yaw = quat_to_euler(s.estimate.q_frd_to_ned)
     p, q, r = s.estimate.omega_frd_radps
     return M.MAVLink_attitude_message(s.time_boot_ms, roll, pitch, yaw, p, q, r)
 
 
-def attitude_quaternion(s: VehicleSnapshot) -> M.MAVLink_message:
+def attitude_quaternion(s: VehicleSnapshot) -> MAVLink_message:
     w, x, y, z = s.estimate.q_frd_to_ned
     p, q, r = s.estimate.omega_frd_radps
     return M.MAVLink_attitude_quaternion_message(s.time_boot_ms, w, x, y, z, p, q, r, [0, 0, 0, 0])
 
 
-def local_position_ned(s: VehicleSnapshot) -> M.MAVLink_message:
+def local_position_ned(s: VehicleSnapshot) -> MAVLink_message:
     (n, e, d), (vn, ve, vd) = s.estimate.pos_ned_m, s.estimate.vel_ned_mps
     return M.MAVLink_local_position_ned_message(s.time_boot_ms, n, e, d, vn, ve, vd)
 
 
-def global_position_int(s: VehicleSnapshot) -> M.MAVLink_message:
+def global_position_int(s: VehicleSnapshot) -> MAVLink_message:
     lat, lon, alt = s.geodetic
     vn, ve, vd = (int(round(v * 100)) for v in s.estimate.vel_ned_mps)
     yaw = quat_to_euler(s.estimate.q_frd_to_ned)[2]
@@ -134,7 +135,7 @@ def global_position_int(s: VehicleSnapshot) -> M.MAVLink_message:
     )  # fmt: skip
 
 
-def gps_raw_int(s: VehicleSnapshot) -> M.MAVLink_message | None:
+def gps_raw_int(s: VehicleSnapshot) -> MAVLink_message | None:
     fix = s.gps
     if fix is None:
         return None
@@ -153,7 +154,7 @@ def gps_raw_int(s: VehicleSnapshot) -> M.MAVLink_message | None:
 HIGHRES_IMU_ALL_FIELDS = 0x1FFF  # acc, gyro, mag, abs pressure, diff, pressure alt, temp
 
 
-def highres_imu(s: VehicleSnapshot) -> M.MAVLink_message | None:
+def highres_imu(s: VehicleSnapshot) -> MAVLink_message | None:
     if s.imu is None:
         return None
     ax, ay, az = s.imu.accel_frd_mps2
@@ -168,13 +169,13 @@ def highres_imu(s: VehicleSnapshot) -> M.MAVLink_message | None:
     )  # fmt: skip
 
 
-def altitude(s: VehicleSnapshot) -> M.MAVLink_message:
+def altitude(s: VehicleSnapshot) -> MAVLink_message:
     local = -float(s.estimate.pos_ned_m[2])
     amsl = s.home.alt_m + local
     return M.MAVLink_altitude_message(s.time_usec, amsl, amsl, local, local, math.nan, math.nan)
 
 
-def vfr_hud(s: VehicleSnapshot) -> M.MAVLink_message:
+def vfr_hud(s: VehicleSnapshot) -> MAVLink_message:
     vel = s.estimate.vel_ned_mps
     yaw = quat_to_euler(s.estimate.q_frd_to_ned)[2]
     heading = int(round(math.degrees(yaw) % 360.0)) % 360
@@ -185,7 +186,7 @@ def vfr_hud(s: VehicleSnapshot) -> M.MAVLink_message:
     )
 
 
-def home_position(s: VehicleSnapshot) -> M.MAVLink_message:
+def home_position(s: VehicleSnapshot) -> MAVLink_message:
     h = s.home
     return M.MAVLink_home_position_message(
         _deg_e7(h.lat_deg), _deg_e7(h.lon_deg), int(round(h.alt_m * 1000)), 0.0, 0.0, 0.0,
@@ -193,7 +194,7 @@ def home_position(s: VehicleSnapshot) -> M.MAVLink_message:
     )  # fmt: skip
 
 
-def sys_status(s: VehicleSnapshot) -> M.MAVLink_message:
+def sys_status(s: VehicleSnapshot) -> MAVLink_message:
     return M.MAVLink_sys_status_message(
         s.sensors_present, s.sensors_enabled, s.sensors_health, 0,
         int(round(s.battery_voltage_v * 1000)), int(round(s.battery_current_a * 100)),
@@ -204,7 +205,7 @@ def sys_status(s: VehicleSnapshot) -> M.MAVLink_message:
 CELL_COUNT_FOR_REPORT = 4  # BATTERY_STATUS carries per-cell voltages; the rest are UINT16_MAX
 
 
-def battery_status(s: VehicleSnapshot) -> M.MAVLink_message:
+def battery_status(s: VehicleSnapshot) -> MAVLink_message:
     cell_mv = int(round(s.battery_voltage_v * 1000 / CELL_COUNT_FOR_REPORT))
     voltages = [cell_mv] * CELL_COUNT_FOR_REPORT + [65535] * (10 - CELL_COUNT_FOR_REPORT)
     return M.MAVLink_battery_status_message(
@@ -214,16 +215,16 @@ def battery_status(s: VehicleSnapshot) -> M.MAVLink_message:
     )  # fmt: skip
 
 
-def extended_sys_state(s: VehicleSnapshot) -> M.MAVLink_message:
+def extended_sys_state(s: VehicleSnapshot) -> MAVLink_message:
     return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, s.landed_state)
 
 
-def mission_current(s: VehicleSnapshot) -> M.MAVLink_message:
+def mission_current(s: VehicleSnapshot) -> MAVLink_message:
     total = s.mission_total if s.mission_total > 0 else 65535
     return M.MAVLink_mission_current_message(s.mission_seq, total, s.mission_state, 0)
 
 
-def hil_state_quaternion(s: VehicleSnapshot) -> M.MAVLink_message:
+def hil_state_quaternion(s: VehicleSnapshot) -> MAVLink_message:
     """The TRUE state, for evaluation (not what the autopilot believes)."""
     t = s.truth
     lat, lon, alt = ned_to_geodetic(t.pos_ned_m, s.home)
@@ -234,7 +235,7 @@ def hil_state_quaternion(s: VehicleSnapshot) -> M.MAVLink_message:
     )  # fmt: skip
 
 
-def statustext(severity: int, text: str) -> M.MAVLink_message:
+def statustext(severity: int, text: str) -> MAVLink_message:
     return M.MAVLink_statustext_message(severity, text.encode("utf-8")[:50], 0, 0)
 
 

@@ -180,7 +180,8 @@ class Health:
     @classmethod
     def none(cls) -> Health:
         """Nothing known yet (before the first sensor data)."""
-        return cls(**{f.name: False for f in fields(cls) if f.name != "battery_warning"})
+        flags: dict[str, bool] = {f.name: False for f in fields(cls) if f.name != "battery_warning"}
+        return cls(**flags)  # type: ignore[arg-type]  # every field but the warning is a flag
 
     @property
     def attitude_valid(self) -> bool:
