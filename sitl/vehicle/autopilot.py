@@ -43,6 +43,8 @@ CMD_MISSION_START = 300
 CMD_COMPONENT_ARM_DISARM = 400
 FORCE_MAGIC = 21196  # param2 of COMPONENT_ARM_DISARM that forces it (PX4)
 
+POSITION_PERIOD_S = 0.008  # the position loop at 125 Hz, the attitude loop at 250 Hz (PX4
+# runs mc_pos_control on each EKF2 position output, about 100 Hz)
 LAND_DETECTOR_PERIOD_S = 0.02  # PX4's land detector runs at 50 Hz (LandDetector.h)
 BATTERY_PERIOD_S = 0.04  # the pack changes slowly: 25 Hz coulomb counting is plenty
 SENSOR_TIMEOUT_S = 0.5  # a sensor silent this long is reported unhealthy
@@ -93,6 +95,8 @@ class Autopilot:
         self.nav_events: list[nav.NavEvent] = []
         self.time_s = 0.0
         self._next_land_check_s = 0.0
+        self._next_position_s = 0.0
+        self._position_target: AttitudeTarget | None = None
         self._next_battery_s = 0.0
 
     # --- sensing ----------------------------------------------------------------------------
@@ -235,6 +239,7 @@ class Autopilot:
 
     def _enter(self, mode: FlightMode, time_s: float, estimate: VehicleState) -> None:
         navigator = self.navigator
+        self._position_target = None  # a new mode's first cycle runs the position loop
         if mode is FlightMode.AUTO_TAKEOFF:
             navigator.takeoff(time_s, estimate, self._takeoff_alt_m)
         elif mode in (FlightMode.AUTO_LOITER, FlightMode.POSCTL, FlightMode.MANUAL):
@@ -260,8 +265,12 @@ class Autopilot:
                 return sp.attitude
             assert sp.position is not None
             return self.position_loop.update(estimate, sp.position, dt_s)
+        if self._position_target is not None and time_s < self._next_position_s:
+            return self._position_target
+        self._next_position_s = time_s + POSITION_PERIOD_S - 1e-9
         setpoint = self.navigator.update(time_s, estimate)
-        return self.position_loop.update(estimate, setpoint, dt_s)
+        self._position_target = self.position_loop.update(estimate, setpoint, POSITION_PERIOD_S)
+        return self._position_target
 
     def pop_events(self) -> list[Event]:
         return self.commander.pop_events()
