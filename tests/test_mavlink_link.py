@@ -6,8 +6,8 @@ import time
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from mavlink_frames import valid_frame
 from pymavlink.dialects.v20 import common as mavlink2
-from pymavlink.generator.mavcrc import x25crc
 
 from flightstack.frames import quat_from_euler
 from flightstack.geodetic import DEFAULT_HOME
@@ -58,14 +58,6 @@ def test_hostile_bytes_never_raise(data):
     theirs.send(heartbeat_frame())
     # Garbage may swallow the start of the next frame, but the link recovers.
     assert "HEARTBEAT" in [m.get_type() for m, _ in link.receive()]
-
-
-def valid_frame(msg_id: int, payload: bytes, seq: int) -> bytes:
-    """A MAVLink 2 frame whose CRC is right for ``msg_id`` but whose payload is arbitrary."""
-    header = bytes([0xFD, len(payload), 0, 0, seq & 0xFF, 245, 190]) + msg_id.to_bytes(3, "little")
-    crc = x25crc(header[1:] + payload)
-    crc.accumulate(bytes([mavlink2.mavlink_map[msg_id].crc_extra]))
-    return header + payload + crc.crc.to_bytes(2, "little")
 
 
 def test_valid_crc_random_payloads_are_survived():

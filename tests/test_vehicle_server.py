@@ -4,8 +4,8 @@ import math
 
 import numpy as np
 import pytest
+from mavlink_frames import valid_frame
 from pymavlink.dialects.v20 import common as mavlink2
-from pymavlink.generator.mavcrc import x25crc
 
 from sitl.mavlink.link import Link
 from sitl.mavlink.server import VehicleServer
@@ -133,10 +133,7 @@ def test_random_datagrams_never_stop_the_vehicle(setup):
     for _ in range(100):  # valid framing and CRC, random payload, of every message type
         msg_id = int(rng.choice(sorted(M.mavlink_map)))
         payload = rng.bytes(int(rng.integers(1, 200)))
-        header = bytes([0xFD, len(payload), 0, 0, 0, 245, 190]) + msg_id.to_bytes(3, "little")
-        crc = x25crc(header[1:] + payload)
-        crc.accumulate(bytes([M.mavlink_map[msg_id].crc_extra]))
-        gcs.transport.send(header + payload + crc.crc.to_bytes(2, "little"))
+        gcs.transport.send(valid_frame(msg_id, payload))
     run(sim, server, 1.5)
     heartbeats = [m for m in gcs.messages() if m.get_type() == "HEARTBEAT"]
     assert len(heartbeats) >= 1 and sim.time_s > 1.4
