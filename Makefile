@@ -12,6 +12,10 @@ PIP_INSTALL := $(BIN)/python -m pip install --disable-pip-version-check -q -c co
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(PIP_INSTALL) -e '.[test]'
+	# MAVProxy for the integration tests, without its declared GUI dependencies: they pull
+	# opencv-python (clashing with opencv-python-headless) and VTK, which its console mode
+	# never imports.
+	$(PIP_INSTALL) --no-deps MAVProxy==1.8.75 pyserial==3.5
 	touch $(STAMP)
 
 venv: $(STAMP)

@@ -366,3 +366,29 @@ def test_log_writes_tlogs_that_pymavlink_reads(tmp_path):
     assert counts["GLOBAL_POSITION_INT"] > 10 * sim_s
     assert counts.get("MISSION_ITEM_REACHED", 0) >= 3
     assert stamps == sorted(stamps) and stamps[-1] - stamps[0] == pytest.approx(sim_s, abs=1.0)
+
+
+def test_mavproxy_connects_and_shows_mode_and_position(tmp_path):
+    mavproxy = os.path.join(os.path.dirname(sys.executable), "mavproxy.py")
+    with vehicle(1):
+        process = subprocess.Popen(
+            [sys.executable, mavproxy, "--master=udpin:127.0.0.1:14541", "--daemon",
+             "--non-interactive"],
+            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )  # fmt: skip
+        time.sleep(12)
+        process.terminate()
+        try:
+            output, _ = process.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            output, _ = process.communicate()
+    assert "Detected vehicle 2:1" in output  # instance 1 is system 2, autopilot component 1
+    assert "POSCTL" in output
+    log = mavutil.mavlink_connection(str(tmp_path / "mav.tlog"))
+    position = log.recv_match(type="GLOBAL_POSITION_INT")
+    log.close()
+    assert position is not None
+    assert position.lat == pytest.approx(9.6e7, abs=100) and position.lon == pytest.approx(
+        41.85e7, abs=100
+    )

@@ -22,14 +22,15 @@ from flightstack.state import VehicleState
 
 M = mavlink2
 
-# AUTOPILOT_VERSION.capabilities as PX4 reports them (mavlink_main.cpp send_autopilot_capabilities).
+# AUTOPILOT_VERSION.capabilities as PX4 reports them (mavlink_main.cpp send_autopilot_capabilities),
+# less MAVLink FTP, which this vehicle does not serve: clients that see the bit try FTP first
+# and wait for it to time out.
 PX4_CAPABILITIES = (
     M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
     | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
     | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
     | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
     | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-    | M.MAV_PROTOCOL_CAPABILITY_FTP
     | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
     | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
     | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
