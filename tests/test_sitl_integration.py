@@ -94,6 +94,44 @@ def test_mavsdk_health_arm_takeoff_land_disarm():
         run_async(flight())
 
 
+def test_mavsdk_goto_location_and_return_to_launch():
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
+
+    async def flight():
+        sdk, drone = await _connect(0)
+        try:
+            tel, act = TelemetryAsync(drone), ActionAsync(drone)
+            await _wait_for(tel.subscribe_health_all_ok(), bool, 30)
+            home = await _wait_for(tel.subscribe_position(), lambda p: True, 10)
+            await act.arm()
+            await act.takeoff()
+            await _wait_for(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 40)
+            target_lat = home.latitude_deg + 10.0 / 111_320.0  # 10 m north, 8 m up
+            await act.goto_location(
+                target_lat, home.longitude_deg, home.absolute_altitude_m + 8.0, 0.0
+            )
+            there = await _wait_for(
+                tel.subscribe_position(),
+                lambda p: abs(p.latitude_deg - target_lat) * 111_320 < 0.5
+                and abs(p.relative_altitude_m - 8.0) < 0.5,
+                40,
+            )  # fmt: skip
+            assert there is not None
+            await act.return_to_launch()
+            assert await _wait_for(
+                tel.subscribe_flight_mode(), lambda m: m == FlightMode.RETURN_TO_LAUNCH, 10
+            )
+            await _wait_for(tel.subscribe_armed(), lambda armed: not armed, 120)
+            back = await _wait_for(tel.subscribe_position(), lambda p: True, 5)
+            assert abs(back.latitude_deg - home.latitude_deg) * 111_320 < 1.5
+        finally:
+            await sdk.__aexit__(None, None, None)
+
+    with vehicle(0):
+        run_async(flight())
+
+
 def test_mavsdk_mission_raw_upload_fly_and_return():
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync

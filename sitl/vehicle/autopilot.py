@@ -20,7 +20,7 @@ from flightstack.airframe import Airframe
 from flightstack.controllers import AttitudeTarget, Cascade
 from flightstack.controllers.catalog import build_controller
 from flightstack.estimation import Ekf
-from flightstack.geodetic import DEFAULT_FIELD_NED_GA, Home
+from flightstack.geodetic import DEFAULT_FIELD_NED_GA, Home, geodetic_to_ned
 from flightstack.measurements import SensorReadings
 from flightstack.reference import Setpoint
 from flightstack.state import VehicleState
@@ -37,6 +37,7 @@ CMD_NAV_RETURN_TO_LAUNCH = 20
 CMD_NAV_LAND = 21
 CMD_NAV_TAKEOFF = 22
 CMD_DO_SET_MODE = 176
+CMD_DO_REPOSITION = 192
 CMD_DO_CHANGE_SPEED = 178
 CMD_DO_SET_MISSION_CURRENT = 224
 CMD_MISSION_START = 300
@@ -92,6 +93,7 @@ class Autopilot:
         self._flying_mode: FlightMode | None = None
         self._was_armed = False
         self._takeoff_alt_m: float | None = None
+        self._reposition_ned_m: tuple[float, float, float] | None = None
         self.nav_events: list[nav.NavEvent] = []
         self.time_s = 0.0
         self._next_land_check_s = 0.0
@@ -152,6 +154,8 @@ class Autopilot:
         if command == CMD_NAV_TAKEOFF:
             self._takeoff_alt_m = p[6] - self.home.alt_m if math.isfinite(p[6]) else None
             return c.request_mode(FlightMode.AUTO_TAKEOFF, time_s, health)
+        if command == CMD_DO_REPOSITION:
+            return self._reposition(p, time_s, health)
         if command == CMD_NAV_LAND:
             return c.request_mode(FlightMode.AUTO_LAND, time_s, health)
         if command == CMD_NAV_RETURN_TO_LAUNCH:
@@ -168,6 +172,25 @@ class Autopilot:
                 self.navigator.set_mission_current(int(p[0]))
             return CommandResult.ACCEPTED
         return CommandResult.UNSUPPORTED
+
+    def _reposition(self, p: list[float], time_s: float, health: Health) -> CommandResult:
+        """DO_REPOSITION (MAVSDK goto_location): hold at lat/lon/alt AMSL (params 5-7; NaN
+        keeps the current value), as PX4 does by switching to Hold at the new point."""
+        lat, lon, alt = p[4], p[5], p[6]
+        if not (math.isfinite(lat) and math.isfinite(lon)) or not (-90 <= lat <= 90):
+            return CommandResult.DENIED
+        here = self.estimate.pos_ned_m
+        target = geodetic_to_ned(
+            lat, lon, alt if math.isfinite(alt) else self.home.alt_m, self.home
+        )
+        if not math.isfinite(alt):
+            target[2] = here[2]
+        result = self.commander.request_mode(FlightMode.AUTO_LOITER, time_s, health)
+        if result is CommandResult.ACCEPTED:
+            self._reposition_ned_m = (float(target[0]), float(target[1]), float(target[2]))
+            if self._flying_mode is FlightMode.AUTO_LOITER:  # already holding: go now
+                self._enter(FlightMode.AUTO_LOITER, time_s, self.estimate)
+        return result
 
     def offboard_attitude(
         self, q_frd_to_ned: np.ndarray, thrust_normalised: float, body_rate_frd_radps: np.ndarray,
@@ -243,7 +266,8 @@ class Autopilot:
         if mode is FlightMode.AUTO_TAKEOFF:
             navigator.takeoff(time_s, estimate, self._takeoff_alt_m)
         elif mode in (FlightMode.AUTO_LOITER, FlightMode.POSCTL, FlightMode.MANUAL):
-            navigator.loiter(time_s, estimate)
+            navigator.loiter(time_s, estimate, self._reposition_ned_m)
+            self._reposition_ned_m = None
         elif mode is FlightMode.AUTO_LAND:
             navigator.land(time_s, estimate)
         elif mode is FlightMode.AUTO_RTL:
