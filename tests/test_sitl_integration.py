@@ -278,6 +278,36 @@ def test_mavsdk_offboard_attitude_and_stream_loss_failsafe():
         assert process.poll() is None  # still running
 
 
+def test_mavsdk_offboard_body_rates():
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.offboard import AttitudeRate, OffboardAsync
+    from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
+
+    async def flight():
+        sdk, drone = await _connect(8)
+        try:
+            tel, act, off = TelemetryAsync(drone), ActionAsync(drone), OffboardAsync(drone)
+            await _wait_for(tel.subscribe_health_all_ok(), bool, 30)
+            await act.arm()
+            await act.takeoff()
+            await _wait_for(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 40)
+            start = await _wait_for(tel.subscribe_attitude_euler(), lambda a: True, 5)
+            await off.set_attitude_rate(AttitudeRate(0.0, 0.0, 30.0, 0.52))  # yaw 30 °/s
+            await off.start()
+            for _ in range(40):  # 2 s of rate setpoints at 20 Hz, in wall time
+                await off.set_attitude_rate(AttitudeRate(0.0, 0.0, 30.0, 0.52))
+                await asyncio.sleep(0.05)
+            end = await _wait_for(tel.subscribe_attitude_euler(), lambda a: True, 5)
+            turned = (end.yaw_deg - start.yaw_deg) % 360.0
+            assert 60.0 < turned < 180.0  # ≈ 30 °/s × 2 s × speedup 2 = 120°, give or take
+            assert abs(end.roll_deg) < 5.0 and abs(end.pitch_deg) < 5.0
+        finally:
+            await sdk.__aexit__(None, None, None)
+
+    with vehicle(8):
+        run_async(flight())
+
+
 def test_pymavlink_heartbeat_modes_arm_and_mavwp_upload(tmp_path):
     with vehicle(6):
         link = mavutil.mavlink_connection("udpin:127.0.0.1:14546", source_system=255)

@@ -36,7 +36,6 @@ AUTOPILOT_COMPONENT = 1
 ITEM_REACHED_REPEATS = 3  # PX4 repeats MISSION_ITEM_REACHED so a lossy link still hears it
 
 # SET_ATTITUDE_TARGET type_mask bits (common.xml ATTITUDE_TARGET_TYPEMASK).
-IGNORE_BODY_RATES = 0x07
 IGNORE_THRUST = 0x40
 IGNORE_ATTITUDE = 0x80
 # SET_POSITION_TARGET_LOCAL_NED type_mask bits (POSITION_TARGET_TYPEMASK).
@@ -187,15 +186,17 @@ class VehicleServer:
 
     # --- offboard ---------------------------------------------------------------------------
     def _set_attitude_target(self, link: Link, m: Any, t: float) -> None:
-        if m.type_mask & IGNORE_ATTITUDE or m.type_mask & IGNORE_THRUST:
-            self.stats.refused_setpoints += 1  # rate-only or thrust-less control: not flown
+        if m.type_mask & IGNORE_THRUST:
+            self.stats.refused_setpoints += 1  # attitude without thrust: not flown
             return
-        rates = (
-            np.zeros(3)
-            if m.type_mask & IGNORE_BODY_RATES == IGNORE_BODY_RATES
-            else np.array([m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate])
-        )
-        accepted = self.sim.autopilot.offboard_attitude(np.array(m.q), m.thrust, rates, t)
+        rates = np.array([m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate])
+        for axis in range(3):  # type_mask bits 1, 2, 4: ignore the roll, pitch, yaw rate
+            if m.type_mask & (1 << axis):
+                rates[axis] = 0.0
+        if m.type_mask & IGNORE_ATTITUDE:
+            accepted = self.sim.autopilot.offboard_rates(rates, m.thrust, t)
+        else:
+            accepted = self.sim.autopilot.offboard_attitude(np.array(m.q), m.thrust, rates, t)
         if not accepted:
             self.stats.refused_setpoints += 1
 

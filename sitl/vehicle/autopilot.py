@@ -20,6 +20,7 @@ from flightstack.airframe import Airframe
 from flightstack.controllers import AttitudeTarget, Cascade
 from flightstack.controllers.catalog import build_controller
 from flightstack.estimation import Ekf
+from flightstack.frames import quat_from_axis_angle, quat_multiply
 from flightstack.geodetic import DEFAULT_FIELD_NED_GA, Home, geodetic_to_ned
 from flightstack.measurements import SensorReadings
 from flightstack.reference import Setpoint
@@ -57,6 +58,7 @@ class OffboardSetpoint:
     time_s: float
     attitude: AttitudeTarget | None = None
     position: Setpoint | None = None
+    rates: AttitudeTarget | None = None  # body rates and thrust; its attitude is integrated
 
 
 class Autopilot:
@@ -208,6 +210,21 @@ class Autopilot:
         self.commander.offboard_setpoint(time_s)
         return True
 
+    def offboard_rates(
+        self, body_rate_frd_radps: np.ndarray, thrust_normalised: float, time_s: float
+    ) -> bool:
+        """SET_ATTITUDE_TARGET with the attitude ignored: fly body rates and thrust. The
+        attitude loop follows the attitude these rates integrate to, with them as feed-forward."""
+        rates = np.asarray(body_rate_frd_radps, dtype=float)
+        if not (np.isfinite(rates).all() and math.isfinite(thrust_normalised)):
+            return False
+        thrust = min(max(thrust_normalised, 0.0), 1.0) * self.airframe.max_thrust_n
+        previous = self.offboard.rates if self.offboard is not None else None
+        q = previous.q_frd_to_ned if previous is not None else self.estimate.q_frd_to_ned
+        self.offboard = OffboardSetpoint(time_s, rates=AttitudeTarget(q, thrust, rates))
+        self.commander.offboard_setpoint(time_s)
+        return True
+
     def offboard_position(self, setpoint: Setpoint, time_s: float) -> bool:
         """SET_POSITION_TARGET_LOCAL_NED as a position/velocity/acceleration setpoint."""
         values = (setpoint.pos_ned_m, setpoint.vel_ned_mps, setpoint.acc_ned_mps2)
@@ -287,6 +304,13 @@ class Autopilot:
                 return None if self.land_detector.landed else self.target
             if sp.attitude is not None:
                 return sp.attitude
+            if sp.rates is not None:
+                w = sp.rates.body_rate_frd_radps
+                angle = float(np.linalg.norm(w)) * dt_s
+                step = quat_from_axis_angle(w, angle) if angle > 0 else np.array([1.0, 0, 0, 0])
+                q = quat_multiply(sp.rates.q_frd_to_ned, step)  # body rates: right-multiply
+                sp.rates = AttitudeTarget(q / np.linalg.norm(q), sp.rates.thrust_n, w)
+                return sp.rates
             assert sp.position is not None
             return self.position_loop.update(estimate, sp.position, dt_s)
         if self._position_target is not None and time_s < self._next_position_s:
