@@ -258,9 +258,10 @@ def test_mavsdk_offboard_attitude_and_stream_loss_failsafe():
     with vehicle(5) as process:
         run_async(flight())
         deadline = time.monotonic() + 10
-        # The failsafe's STATUSTEXT reaches any GCS; watch it over pymavlink.
-        link = mavutil.mavlink_connection("udpin:127.0.0.1:14545", source_system=250)
+        # Watch the failsafe on the GCS link (14550), not on the port MAVSDK just let go of.
+        link = mavutil.mavlink_connection("udpin:127.0.0.1:14550", source_system=250)
         texts = []
+        mode = None
         while time.monotonic() < deadline:
             message = link.recv_match(type=["STATUSTEXT", "HEARTBEAT"], blocking=True, timeout=1)
             if message is not None and message.get_type() == "STATUSTEXT":
@@ -268,7 +269,7 @@ def test_mavsdk_offboard_attitude_and_stream_loss_failsafe():
             if (
                 message is not None
                 and message.get_type() == "HEARTBEAT"
-                and message.get_srcComponent() == 1
+                and (message.get_srcSystem(), message.get_srcComponent()) == (6, 1)
             ):
                 mode = mavutil.interpret_px4_mode(message.base_mode, message.custom_mode)
                 if mode in ("LOITER", "LAND", "RTL"):
