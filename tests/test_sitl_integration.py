@@ -55,81 +55,72 @@ def run_async(coroutine, timeout_s: float = 240.0):
     return asyncio.run(asyncio.wait_for(coroutine, timeout_s))
 
 
-async def _connect(instance: int):
+async def on_mavsdk(instance: int, flight) -> None:
+    """Connect MAVSDK as a ground station to vehicle ``instance`` and run ``flight(drone)``."""
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 
-    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-    await sdk.__aenter__()
-    await sdk.add_any_connection(f"udpin://0.0.0.0:{14540 + instance}")
-    drone = await sdk.first_autopilot(timeout_s=20.0)
-    assert drone is not None, "MAVSDK discovered no autopilot"
-    return sdk, drone
+    config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    async with Mavsdk(config) as sdk:
+        await sdk.add_any_connection(f"udpin://0.0.0.0:{14540 + instance}")
+        drone = await sdk.first_autopilot(timeout_s=20.0)
+        assert drone is not None, "MAVSDK discovered no autopilot"
+        await flight(drone)
 
 
 def test_mavsdk_health_arm_takeoff_land_disarm():
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 
-    async def flight():
-        sdk, drone = await _connect(3)
-        try:
-            tel, act = TelemetryAsync(drone), ActionAsync(drone)
-            await _wait_for(tel.subscribe_health_all_ok(), bool, 30)
-            await act.arm()
-            assert await _wait_for(tel.subscribe_armed(), bool, 10)
-            await act.takeoff()
-            position = await _wait_for(
-                tel.subscribe_position(), lambda p: p.relative_altitude_m > 2.2, 40
-            )
-            assert position.relative_altitude_m < 3.0  # MIS_TAKEOFF_ALT 2.5 m
-            assert await _wait_for(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 20)
-            await act.land()
-            await _wait_for(tel.subscribe_armed(), lambda armed: not armed, 60)  # auto-disarm
-            landed = await _wait_for(tel.subscribe_position(), lambda p: True, 5)
-            assert abs(landed.relative_altitude_m) < 0.3
-        finally:
-            await sdk.__aexit__(None, None, None)
+    async def flight(drone):
+        tel, act = TelemetryAsync(drone), ActionAsync(drone)
+        await _wait_for(tel.subscribe_health_all_ok(), bool, 30)
+        await act.arm()
+        assert await _wait_for(tel.subscribe_armed(), bool, 10)
+        await act.takeoff()
+        position = await _wait_for(
+            tel.subscribe_position(), lambda p: p.relative_altitude_m > 2.2, 40
+        )
+        assert position.relative_altitude_m < 3.0  # MIS_TAKEOFF_ALT 2.5 m
+        assert await _wait_for(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 20)
+        await act.land()
+        await _wait_for(tel.subscribe_armed(), lambda armed: not armed, 60)  # auto-disarm
+        landed = await _wait_for(tel.subscribe_position(), lambda p: True, 5)
+        assert abs(landed.relative_altitude_m) < 0.3
 
     with vehicle(3):
-        run_async(flight())
+        run_async(on_mavsdk(3, flight))
 
 
 def test_mavsdk_goto_location_and_return_to_launch():
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 
-    async def flight():
-        sdk, drone = await _connect(0)
-        try:
-            tel, act = TelemetryAsync(drone), ActionAsync(drone)
-            await _wait_for(tel.subscribe_health_all_ok(), bool, 30)
-            home = await _wait_for(tel.subscribe_position(), lambda p: True, 10)
-            await act.arm()
-            await act.takeoff()
-            await _wait_for(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 40)
-            target_lat = home.latitude_deg + 10.0 / 111_320.0  # 10 m north, 8 m up
-            await act.goto_location(
-                target_lat, home.longitude_deg, home.absolute_altitude_m + 8.0, 0.0
-            )
-            there = await _wait_for(
-                tel.subscribe_position(),
-                lambda p: abs(p.latitude_deg - target_lat) * 111_320 < 0.5
-                and abs(p.relative_altitude_m - 8.0) < 0.5,
-                40,
-            )  # fmt: skip
-            assert there is not None
-            await act.return_to_launch()
-            assert await _wait_for(
-                tel.subscribe_flight_mode(), lambda m: m == FlightMode.RETURN_TO_LAUNCH, 10
-            )
-            await _wait_for(tel.subscribe_armed(), lambda armed: not armed, 120)
-            back = await _wait_for(tel.subscribe_position(), lambda p: True, 5)
-            assert abs(back.latitude_deg - home.latitude_deg) * 111_320 < 1.5
-        finally:
-            await sdk.__aexit__(None, None, None)
+    async def flight(drone):
+        tel, act = TelemetryAsync(drone), ActionAsync(drone)
+        await _wait_for(tel.subscribe_health_all_ok(), bool, 30)
+        home = await _wait_for(tel.subscribe_position(), lambda p: True, 10)
+        await act.arm()
+        await act.takeoff()
+        await _wait_for(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 40)
+        target_lat = home.latitude_deg + 10.0 / 111_320.0  # 10 m north, 8 m up
+        await act.goto_location(target_lat, home.longitude_deg, home.absolute_altitude_m + 8.0, 0.0)
+        there = await _wait_for(
+            tel.subscribe_position(),
+            lambda p: abs(p.latitude_deg - target_lat) * 111_320 < 0.5
+            and abs(p.relative_altitude_m - 8.0) < 0.5,
+            40,
+        )  # fmt: skip
+        assert there is not None
+        await act.return_to_launch()
+        assert await _wait_for(
+            tel.subscribe_flight_mode(), lambda m: m == FlightMode.RETURN_TO_LAUNCH, 10
+        )
+        await _wait_for(tel.subscribe_armed(), lambda armed: not armed, 120)
+        back = await _wait_for(tel.subscribe_position(), lambda p: True, 5)
+        assert abs(back.latitude_deg - home.latitude_deg) * 111_320 < 1.5
 
     with vehicle(0):
-        run_async(flight())
+        run_async(on_mavsdk(0, flight))
 
 
 def test_mavsdk_mission_raw_upload_fly_and_return():
@@ -137,49 +128,43 @@ def test_mavsdk_mission_raw_upload_fly_and_return():
     from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
-    async def flight():
-        sdk, drone = await _connect(4)
-        try:
-            tel, act, mis = TelemetryAsync(drone), ActionAsync(drone), MissionRawAsync(drone)
-            await _wait_for(tel.subscribe_health_all_ok(), bool, 30)
-            home = await _wait_for(tel.subscribe_position(), lambda p: True, 10)
-            lat, lon = round(home.latitude_deg * 1e7), round(home.longitude_deg * 1e7)
-            legs = [(0, 0, 22), (180, 0, 16), (180, 180, 16), (0, 0, 20)]  # ~20 m legs, then RTL
-            items = [
-                MissionItem(
-                    seq=i,
-                    frame=2 if cmd == 20 else 6,
-                    command=cmd,
-                    current=int(i == 0),
-                    autocontinue=1,
-                    param1=0.0,
-                    param2=1.0,
-                    param3=0.0,
-                    param4=math.nan,
-                    x=0 if cmd == 20 else lat + dn,
-                    y=0 if cmd == 20 else lon + de,
-                    z=0.0 if cmd == 20 else 6.0,
-                    mission_type=0,
-                )
-                for i, (dn, de, cmd) in enumerate(legs)
-            ]
-            await mis.upload_mission(items)
-            downloaded = await mis.download_mission()
-            assert [(d.command, d.x, d.y) for d in downloaded] == [
-                (m.command, m.x, m.y) for m in items
-            ]
-            await act.arm()
-            await mis.start_mission()
-            progress = await _wait_for(
-                mis.subscribe_mission_progress(), lambda p: p.current == p.total, 200
+    async def flight(drone):
+        tel, act, mis = TelemetryAsync(drone), ActionAsync(drone), MissionRawAsync(drone)
+        await _wait_for(tel.subscribe_health_all_ok(), bool, 30)
+        home = await _wait_for(tel.subscribe_position(), lambda p: True, 10)
+        lat, lon = round(home.latitude_deg * 1e7), round(home.longitude_deg * 1e7)
+        legs = [(0, 0, 22), (180, 0, 16), (180, 180, 16), (0, 0, 20)]  # ~20 m legs, then RTL
+        items = [
+            MissionItem(
+                seq=i,
+                frame=2 if cmd == 20 else 6,
+                command=cmd,
+                current=int(i == 0),
+                autocontinue=1,
+                param1=0.0,
+                param2=1.0,
+                param3=0.0,
+                param4=math.nan,
+                x=0 if cmd == 20 else lat + dn,
+                y=0 if cmd == 20 else lon + de,
+                z=0.0 if cmd == 20 else 6.0,
+                mission_type=0,
             )
-            assert progress.total == 4
-            await _wait_for(tel.subscribe_armed(), lambda armed: not armed, 120)
-        finally:
-            await sdk.__aexit__(None, None, None)
+            for i, (dn, de, cmd) in enumerate(legs)
+        ]
+        await mis.upload_mission(items)
+        downloaded = await mis.download_mission()
+        assert [(d.command, d.x, d.y) for d in downloaded] == [(m.command, m.x, m.y) for m in items]
+        await act.arm()
+        await mis.start_mission()
+        progress = await _wait_for(
+            mis.subscribe_mission_progress(), lambda p: p.current == p.total, 200
+        )
+        assert progress.total == 4
+        await _wait_for(tel.subscribe_armed(), lambda armed: not armed, 120)
 
     with vehicle(4):
-        run_async(flight())
+        run_async(on_mavsdk(4, flight))
 
 
 def test_mavsdk_mission_plugin_with_speed_camera_and_return():
@@ -187,42 +172,38 @@ def test_mavsdk_mission_plugin_with_speed_camera_and_return():
     from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
-    async def flight():
-        sdk, drone = await _connect(2)
-        try:
-            tel, act, mis = TelemetryAsync(drone), ActionAsync(drone), MissionAsync(drone)
-            await _wait_for(tel.subscribe_health_all_ok(), bool, 30)
-            home = await _wait_for(tel.subscribe_position(), lambda p: True, 10)
+    async def flight(drone):
+        tel, act, mis = TelemetryAsync(drone), ActionAsync(drone), MissionAsync(drone)
+        await _wait_for(tel.subscribe_health_all_ok(), bool, 30)
+        home = await _wait_for(tel.subscribe_position(), lambda p: True, 10)
 
-            def item(d_north_m, d_east_m, camera=MissionItem.CameraAction.NONE):
-                return MissionItem(
-                    latitude_deg=home.latitude_deg + d_north_m / 111_320.0,
-                    longitude_deg=home.longitude_deg + d_east_m / 109_800.0,
-                    relative_altitude_m=6.0, speed_m_s=4.0, is_fly_through=False,
-                    gimbal_pitch_deg=math.nan, gimbal_yaw_deg=math.nan, camera_action=camera,
-                    loiter_time_s=math.nan, camera_photo_interval_s=math.nan,
-                    acceptance_radius_m=1.0, yaw_deg=math.nan, camera_photo_distance_m=5.0,
-                    vehicle_action=MissionItem.VehicleAction.NONE,
-                )  # fmt: skip
+        def item(d_north_m, d_east_m, camera=MissionItem.CameraAction.NONE):
+            return MissionItem(
+                latitude_deg=home.latitude_deg + d_north_m / 111_320.0,
+                longitude_deg=home.longitude_deg + d_east_m / 109_800.0,
+                relative_altitude_m=6.0, speed_m_s=4.0, is_fly_through=False,
+                gimbal_pitch_deg=math.nan, gimbal_yaw_deg=math.nan, camera_action=camera,
+                loiter_time_s=math.nan, camera_photo_interval_s=math.nan,
+                acceptance_radius_m=1.0, yaw_deg=math.nan, camera_photo_distance_m=5.0,
+                vehicle_action=MissionItem.VehicleAction.NONE,
+            )  # fmt: skip
 
-            plan = MissionPlan([
-                item(15, 0, MissionItem.CameraAction.START_PHOTO_DISTANCE),
-                item(15, 15, MissionItem.CameraAction.STOP_PHOTO_DISTANCE),
-            ])  # fmt: skip
-            await mis.set_return_to_launch_after_mission(True)
-            await mis.upload_mission(plan)
-            await act.arm()
-            await mis.start_mission()
-            await _wait_for(mis.subscribe_mission_progress(), lambda p: p.current == p.total, 150)
-            assert await mis.is_mission_finished()
-            await _wait_for(tel.subscribe_armed(), lambda armed: not armed, 120)
-            landed = await _wait_for(tel.subscribe_position(), lambda p: True, 5)
-            assert abs(landed.latitude_deg - home.latitude_deg) * 111_320 < 2.0  # back home
-        finally:
-            await sdk.__aexit__(None, None, None)
+        plan = MissionPlan([
+            item(15, 0, MissionItem.CameraAction.START_PHOTO_DISTANCE),
+            item(15, 15, MissionItem.CameraAction.STOP_PHOTO_DISTANCE),
+        ])  # fmt: skip
+        await mis.set_return_to_launch_after_mission(True)
+        await mis.upload_mission(plan)
+        await act.arm()
+        await mis.start_mission()
+        await _wait_for(mis.subscribe_mission_progress(), lambda p: p.current == p.total, 150)
+        assert await mis.is_mission_finished()
+        await _wait_for(tel.subscribe_armed(), lambda armed: not armed, 120)
+        landed = await _wait_for(tel.subscribe_position(), lambda p: True, 5)
+        assert abs(landed.latitude_deg - home.latitude_deg) * 111_320 < 2.0  # back home
 
     with vehicle(2):
-        run_async(flight())
+        run_async(on_mavsdk(2, flight))
 
 
 def test_mavsdk_offboard_attitude_and_stream_loss_failsafe():
@@ -230,33 +211,25 @@ def test_mavsdk_offboard_attitude_and_stream_loss_failsafe():
     from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync
     from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 
-    async def flight():
-        sdk, drone = await _connect(5)
-        try:
-            tel, act, off = TelemetryAsync(drone), ActionAsync(drone), OffboardAsync(drone)
-            await _wait_for(tel.subscribe_health_all_ok(), bool, 30)
-            await act.arm()
-            await act.takeoff()
-            await _wait_for(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 40)
-            await off.set_attitude(Attitude(0.0, 0.0, 0.0, 0.52))
-            await off.start()
-            assert await _wait_for(
-                tel.subscribe_flight_mode(), lambda m: m == FlightMode.OFFBOARD, 10
-            )
-            for _ in range(30):  # 1.5 s of attitude setpoints at 20 Hz: roll right 5°
-                await off.set_attitude(Attitude(5.0, 0.0, 0.0, 0.53))
-                await asyncio.sleep(0.05)
-            attitude = await _wait_for(tel.subscribe_attitude_euler(), lambda a: True, 5)
-            assert 2.0 < attitude.roll_deg < 8.0
-            # Cut the stream without leaving offboard: the vehicle must fail safe to Hold.
-            await sdk.__aexit__(None, None, None)
-            sdk, drone = None, None
-        finally:
-            if sdk is not None:
-                await sdk.__aexit__(None, None, None)
+    async def flight(drone):
+        tel, act, off = TelemetryAsync(drone), ActionAsync(drone), OffboardAsync(drone)
+        await _wait_for(tel.subscribe_health_all_ok(), bool, 30)
+        await act.arm()
+        await act.takeoff()
+        await _wait_for(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 40)
+        await off.set_attitude(Attitude(0.0, 0.0, 0.0, 0.52))
+        await off.start()
+        assert await _wait_for(tel.subscribe_flight_mode(), lambda m: m == FlightMode.OFFBOARD, 10)
+        for _ in range(30):  # 1.5 s of attitude setpoints at 20 Hz: roll right 5°
+            await off.set_attitude(Attitude(5.0, 0.0, 0.0, 0.53))
+            await asyncio.sleep(0.05)
+        attitude = await _wait_for(tel.subscribe_attitude_euler(), lambda a: True, 5)
+        assert 2.0 < attitude.roll_deg < 8.0
+        # Leaving the session closes MAVSDK: the stream stops without leaving offboard,
+        # and the vehicle must fail safe to Hold.
 
     with vehicle(5) as process:
-        run_async(flight())
+        run_async(on_mavsdk(5, flight))
         deadline = time.monotonic() + 10
         # Watch the failsafe on the GCS link (14550), not on the port MAVSDK just let go of.
         link = mavutil.mavlink_connection("udpin:127.0.0.1:14550", source_system=250)
@@ -284,29 +257,25 @@ def test_mavsdk_offboard_body_rates():
     from mavsdk.asyncio.plugins.offboard import AttitudeRate, OffboardAsync
     from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 
-    async def flight():
-        sdk, drone = await _connect(8)
-        try:
-            tel, act, off = TelemetryAsync(drone), ActionAsync(drone), OffboardAsync(drone)
-            await _wait_for(tel.subscribe_health_all_ok(), bool, 30)
-            await act.arm()
-            await act.takeoff()
-            await _wait_for(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 40)
-            start = await _wait_for(tel.subscribe_attitude_euler(), lambda a: True, 5)
-            await off.set_attitude_rate(AttitudeRate(0.0, 0.0, 30.0, 0.52))  # yaw 30 °/s
-            await off.start()
-            for _ in range(40):  # 2 s of rate setpoints at 20 Hz, in wall time
-                await off.set_attitude_rate(AttitudeRate(0.0, 0.0, 30.0, 0.52))
-                await asyncio.sleep(0.05)
-            end = await _wait_for(tel.subscribe_attitude_euler(), lambda a: True, 5)
-            turned = (end.yaw_deg - start.yaw_deg) % 360.0
-            assert 60.0 < turned < 180.0  # ≈ 30 °/s × 2 s × speedup 2 = 120°, give or take
-            assert abs(end.roll_deg) < 5.0 and abs(end.pitch_deg) < 5.0
-        finally:
-            await sdk.__aexit__(None, None, None)
+    async def flight(drone):
+        tel, act, off = TelemetryAsync(drone), ActionAsync(drone), OffboardAsync(drone)
+        await _wait_for(tel.subscribe_health_all_ok(), bool, 30)
+        await act.arm()
+        await act.takeoff()
+        await _wait_for(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 40)
+        start = await _wait_for(tel.subscribe_attitude_euler(), lambda a: True, 5)
+        await off.set_attitude_rate(AttitudeRate(0.0, 0.0, 30.0, 0.52))  # yaw 30 °/s
+        await off.start()
+        for _ in range(40):  # 2 s of rate setpoints at 20 Hz, in wall time
+            await off.set_attitude_rate(AttitudeRate(0.0, 0.0, 30.0, 0.52))
+            await asyncio.sleep(0.05)
+        end = await _wait_for(tel.subscribe_attitude_euler(), lambda a: True, 5)
+        turned = (end.yaw_deg - start.yaw_deg) % 360.0
+        assert 60.0 < turned < 180.0  # ≈ 30 °/s × 2 s × speedup 2 = 120°, give or take
+        assert abs(end.roll_deg) < 5.0 and abs(end.pitch_deg) < 5.0
 
     with vehicle(8):
-        run_async(flight())
+        run_async(on_mavsdk(8, flight))
 
 
 def test_pymavlink_heartbeat_modes_arm_and_mavwp_upload(tmp_path):
