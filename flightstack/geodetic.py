@@ -2,17 +2,20 @@
 
 Local positions are NED metres around ``Home``; geodetic positions are WGS-84 latitude and
 longitude in degrees and altitude in metres above mean sea level (AMSL). The conversions go
-through pymap3d. pymap3d works with heights above the ellipsoid; we pass AMSL heights
-straight through, which treats the geoid as locally flat: over a survey area of a few
-kilometres the geoid undulation changes by centimetres, far below GNSS noise.
+through earth-centred coordinates exactly as pymap3d's ``ned2geodetic``/``geodetic2ned`` do
+(and agree with them to micrometres), compiled because telemetry converts every position it
+sends. Heights are taken as above the ellipsoid; passing AMSL heights straight through
+treats the geoid as locally flat: over a survey area of a few kilometres the geoid
+undulation changes by centimetres, far below GNSS noise.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
-import pymap3d
+from numba import njit
 
 from flightstack.checks import require_finite, require_latitude, require_longitude, require_vector3
 
@@ -39,11 +42,64 @@ DEFAULT_HOME = Home(lat_deg=9.6, lon_deg=41.85, alt_m=1200.0)
 DEFAULT_FIELD_NED_GA = np.array([0.36123, 0.01108, 0.03562])
 
 
+_WGS84_A_M = 6378137.0
+_WGS84_F = 1.0 / 298.257223563
+_WGS84_E2 = _WGS84_F * (2.0 - _WGS84_F)
+
+
+@njit(cache=True)
+def _ecef_of(lat_rad: float, lon_rad: float, h_m: float) -> tuple[float, float, float]:
+    s = math.sin(lat_rad)
+    n = _WGS84_A_M / math.sqrt(1.0 - _WGS84_E2 * s * s)
+    return (
+        (n + h_m) * math.cos(lat_rad) * math.cos(lon_rad),
+        (n + h_m) * math.cos(lat_rad) * math.sin(lon_rad),
+        (n * (1.0 - _WGS84_E2) + h_m) * s,
+    )
+
+
+@njit(cache=True)
+def _ned_to_geodetic(
+    n_m: float, e_m: float, d_m: float, lat0_deg: float, lon0_deg: float, h0_m: float
+) -> tuple[float, float, float]:
+    lat0, lon0 = math.radians(lat0_deg), math.radians(lon0_deg)
+    x0, y0, z0 = _ecef_of(lat0, lon0, h0_m)
+    sl, cl, so, co = math.sin(lat0), math.cos(lat0), math.sin(lon0), math.cos(lon0)
+    x = x0 - sl * co * n_m - so * e_m - cl * co * d_m
+    y = y0 - sl * so * n_m + co * e_m - cl * so * d_m
+    z = z0 + cl * n_m - sl * d_m
+    # Latitude by fixed-point iteration on the prime-vertical radius (Bowring); six rounds
+    # reach 1e-12 rad anywhere near the surface.
+    p = math.hypot(x, y)
+    lat = math.atan2(z, p * (1.0 - _WGS84_E2))
+    h = 0.0
+    for _ in range(6):
+        s = math.sin(lat)
+        rn = _WGS84_A_M / math.sqrt(1.0 - _WGS84_E2 * s * s)
+        h = p / math.cos(lat) - rn if abs(lat) < 1.3 else z / s - rn * (1.0 - _WGS84_E2)
+        lat = math.atan2(z, p * (1.0 - _WGS84_E2 * rn / (rn + h)))
+    return math.degrees(lat), math.degrees(math.atan2(y, x)), h
+
+
+@njit(cache=True)
+def _geodetic_to_ned(
+    lat_deg: float, lon_deg: float, h_m: float, lat0_deg: float, lon0_deg: float, h0_m: float
+) -> tuple[float, float, float]:
+    lat0, lon0 = math.radians(lat0_deg), math.radians(lon0_deg)
+    x0, y0, z0 = _ecef_of(lat0, lon0, h0_m)
+    x, y, z = _ecef_of(math.radians(lat_deg), math.radians(lon_deg), h_m)
+    dx, dy, dz = x - x0, y - y0, z - z0
+    sl, cl, so, co = math.sin(lat0), math.cos(lat0), math.sin(lon0), math.cos(lon0)
+    n = -sl * co * dx - sl * so * dy + cl * dz
+    e = -so * dx + co * dy
+    d = -cl * co * dx - cl * so * dy - sl * dz
+    return n, e, d
+
+
 def ned_to_geodetic(pos_ned_m: np.ndarray, home: Home = DEFAULT_HOME) -> tuple[float, float, float]:
     """Local NED position (m) around ``home`` to ``(lat_deg, lon_deg, alt_m)`` (alt AMSL)."""
     n, e, d = require_vector3("pos_ned_m", pos_ned_m)
-    lat, lon, alt = pymap3d.ned2geodetic(n, e, d, home.lat_deg, home.lon_deg, home.alt_m)
-    return float(lat), float(lon), float(alt)
+    return _ned_to_geodetic(n, e, d, home.lat_deg, home.lon_deg, home.alt_m)
 
 
 def geodetic_to_ned(
@@ -53,5 +109,4 @@ def geodetic_to_ned(
     lat = require_latitude("lat_deg", lat_deg)
     lon = require_longitude("lon_deg", lon_deg)
     alt = require_finite("alt_m", alt_m)
-    n, e, d = pymap3d.geodetic2ned(lat, lon, alt, home.lat_deg, home.lon_deg, home.alt_m)
-    return np.array([float(n), float(e), float(d)])
+    return np.array(_geodetic_to_ned(lat, lon, alt, home.lat_deg, home.lon_deg, home.alt_m))

@@ -20,8 +20,8 @@ class SimClock:
     def time_us(self) -> int:
         return round(self.steps * self.dt_s * 1e6)
 
-    def advance(self) -> None:
-        self.steps += 1
+    def advance(self, steps: int = 1) -> None:
+        self.steps += steps
 
     def reset(self) -> None:
         self.steps = 0

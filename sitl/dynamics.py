@@ -254,6 +254,31 @@ def rk4_step(x, rotor_cmd, wind_ned, force_ext_ned, p, dt, scratch):
     return 0
 
 
+@njit(cache=True)
+def rk4_steps(x, rotor_cmd, wind_ned, force_ext_ned, p, dt, steps, scratch, imu_sums):
+    """``steps`` RK4 steps with the inputs held, for the stretch between two control cycles.
+
+    After each step its specific force (the step's mean acceleration, as an IMU's delta
+    velocity measures it) is added to ``imu_sums[0:3]`` and the body rate to
+    ``imu_sums[3:6]``. Returns 0, or (as ``rk4_step``) 1 + the index of the first
+    non-finite component, at the first step that diverges.
+    """
+    dv = np.empty(STATE_SIZE)
+    for _ in range(steps):
+        v0, v1, v2 = x[3], x[4], x[5]
+        bad = rk4_step(x, rotor_cmd, wind_ned, force_ext_ned, p, dt, scratch)
+        if bad:
+            return bad
+        dv[3] = (x[3] - v0) / dt
+        dv[4] = (x[4] - v1) / dt
+        dv[5] = (x[5] - v2) / dt
+        f = specific_force_frd(x, dv, p)
+        for k in range(3):
+            imu_sums[k] += f[k]
+            imu_sums[3 + k] += x[10 + k]
+    return 0
+
+
 @njit(cache=True, parallel=True)
 def rk4_step_batch(states, rotor_cmds, winds_ned, forces_ned, p, dt, scratch, status):
     """``rk4_step`` for each row of ``states`` (N, STATE_SIZE), in parallel over vehicles."""

@@ -148,7 +148,35 @@ class Plant:
             check_vector("force_ext_ned_n", force, 3)
         self._vel_before_step = self._x[dynamics.VEL].copy()
         bad = dynamics.rk4_step(self._x, cmd, wind, force, self.params, self.dt_s, self._scratch)
-        self.clock.advance()
+        self._finish_steps(1, bad, cmd, wind, force)
+
+    def step_many(
+        self,
+        steps: int,
+        rotor_cmd_radps: np.ndarray,
+        wind_ned_mps: np.ndarray,
+        force_ext_ned_n: np.ndarray,
+        imu_sums: np.ndarray,
+    ) -> None:
+        """``steps`` steps with the inputs held (one compiled call), adding each step's
+        specific force and body rate (FRD) into ``imu_sums`` (6,) for an IMU to average."""
+        cmd = np.asarray(rotor_cmd_radps, dtype=float)
+        wind = np.asarray(wind_ned_mps, dtype=float)
+        force = np.asarray(force_ext_ned_n, dtype=float)
+        if not (cmd.shape == (dynamics.NUM_ROTORS,) and _inputs_ok(cmd, wind, force)):
+            check_vector("rotor_cmd_radps", cmd, dynamics.NUM_ROTORS, allow_negative=False)
+            check_vector("wind_ned_mps", wind, 3)
+            check_vector("force_ext_ned_n", force, 3)
+        bad = dynamics.rk4_steps(
+            self._x, cmd, wind, force, self.params, self.dt_s, steps, self._scratch, imu_sums
+        )
+        self._vel_before_step = None
+        self._finish_steps(steps, bad, cmd, wind, force)
+
+    def _finish_steps(
+        self, steps: int, bad: int, cmd: np.ndarray, wind: np.ndarray, force: np.ndarray
+    ) -> None:
+        self.clock.advance(steps)
         self._inputs = (cmd, wind, force)
         if bad:
             raise SimulationDiverged(

@@ -50,12 +50,10 @@ class VehicleRunner:
     def run(self, until: Callable[[], bool], timeout_sim_s: float) -> RunReport:
         """Step until ``until()`` is true or ``timeout_sim_s`` of simulation time passed."""
         started = time.perf_counter()
-        period = self.sim.config.control_period_steps
         end = self.sim.time_s + timeout_sim_s
         while self.sim.time_s < end and not until():
             self.server.poll()
-            for _ in range(period):
-                self.sim.step()
+            self.sim.cycle()
             self.server.publish()
             self.lag_max_s = max(self.lag_max_s, self.pacer.wait_until(self.sim.time_s))
         return RunReport(self.sim.time_s, time.perf_counter() - started, self.lag_max_s)

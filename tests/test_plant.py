@@ -77,3 +77,20 @@ def test_reset_refuses_bad_states(iris):
         plant.reset(np.zeros(5))
     with pytest.raises(InvalidInput, match="quaternion must not be zero"):
         plant.reset(np.zeros(d.STATE_SIZE))
+
+
+def test_step_many_is_the_same_steps_with_the_imu_input_summed(iris):
+    one, many = Plant(iris), Plant(iris)
+    cmd = np.full(4, iris.hover_rotor_speed_radps * 1.1) + np.array([0.0, 5.0, 0.0, -5.0])
+    wind, force = np.array([3.0, -1.0, 0.2]), np.array([0.1, 0.0, 0.0])
+    expected = np.zeros(6)
+    for _ in range(4):
+        one.step(cmd, wind, force)
+        expected += np.concatenate([one.specific_force_frd_mps2, one.state.omega_frd_radps])
+    sums = np.zeros(6)
+    many.step_many(4, cmd, wind, force, sums)
+    assert np.array_equal(many.x, one.x)
+    assert many.time_s == one.time_s
+    assert np.allclose(sums, expected, rtol=1e-12, atol=1e-12)
+    with pytest.raises(InvalidInput, match="rotor_cmd_radps"):
+        many.step_many(4, np.full(4, np.nan), wind, force, sums)

@@ -45,8 +45,7 @@ def setup():
 def run(sim, server, seconds):
     for _ in range(round(seconds / sim.control_dt_s)):
         server.poll()
-        for _ in range(sim.config.control_period_steps):
-            sim.step()
+        sim.cycle()
         server.publish()
 
 

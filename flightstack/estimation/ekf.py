@@ -38,6 +38,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from flightstack.airframe import STANDARD_GRAVITY_MPS2
 from flightstack.estimation.raw import (
@@ -62,21 +63,64 @@ ERROR_STATE_NAMES = (
 )  # fmt: skip
 
 _GRAVITY_NED = np.array([0.0, 0.0, STANDARD_GRAVITY_MPS2])
-_EYE = np.eye(N_ERR)
 _MAX_PREDICT_STEP_S = 0.02  # longer IMU gaps are integrated in steps, so F stays first-order
 _FIX_TYPE_3D = 3
 
 
+@njit(cache=True)
 def _skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
+@njit(cache=True)
 def _quat_exp(rotvec: np.ndarray) -> np.ndarray:
     """Quaternion of the rotation vector ``rotvec`` (Solà 101)."""
-    angle = math.sqrt(float(rotvec @ rotvec))
+    angle = math.sqrt(rotvec[0] ** 2 + rotvec[1] ** 2 + rotvec[2] ** 2)
     if angle < 1e-12:
         return np.array([1.0, 0.5 * rotvec[0], 0.5 * rotvec[1], 0.5 * rotvec[2]])
     return quat_from_axis_angle(rotvec, angle)
+
+
+@njit(cache=True)
+def _propagate(pos, vel, q, P, F, w, a, dt, q_rate):  # type: ignore[no-untyped-def]
+    """Strapdown mean (Solà 5.4.1) and error-state covariance (Solà 7.2.3, 269–270), in
+    place on ``pos``, ``vel``, ``P``; returns the new attitude. ``F`` is identity off the
+    blocks written here; ``q_rate`` holds the process noise per second on the diagonal."""
+    r = quat_to_dcm(q)
+    acc = r @ a
+    acc[2] += STANDARD_GRAVITY_MPS2
+    for k in range(3):
+        pos[k] += (vel[k] + 0.5 * dt * acc[k]) * dt
+        vel[k] += acc[k] * dt
+    q_new = quat_multiply(q, _quat_exp(w * dt))
+    q_new /= math.sqrt(q_new[0] ** 2 + q_new[1] ** 2 + q_new[2] ** 2 + q_new[3] ** 2)
+
+    F[0, 3] = F[1, 4] = F[2, 5] = dt
+    F[3:6, 6:9] = -(r @ _skew(a)) * dt
+    F[3:6, 12:15] = -r * dt
+    F[6:9, 6:9] = np.eye(3) - _skew(w) * dt
+    F[6, 9] = F[7, 10] = F[8, 11] = -dt
+    P[:, :] = F @ P @ F.T
+    for k in range(P.shape[0]):
+        P[k, k] += q_rate[k] * dt
+    return q_new
+
+
+@njit(cache=True)
+def _joseph_update(P, PHt, S, innov, H, R):  # type: ignore[no-untyped-def]
+    """Kalman gain, Joseph-form covariance update and the attitude-error reset (Solà 7.3–7.4),
+    in place on ``P``; returns the error-state correction."""
+    K = np.linalg.solve(S, PHt.T).T
+    dx = K @ innov
+    ikh = np.eye(P.shape[0]) - K @ H
+    P_new = ikh @ P @ ikh.T + K @ R @ K.T
+    # Reset Jacobian of the local attitude error (Solà 7.4.1, eq. 287), applied to the
+    # attitude rows and columns only, which is all it changes.
+    g = np.eye(3) - _skew(0.5 * dx[6:9])
+    P_new[6:9, :] = g @ np.ascontiguousarray(P_new[6:9, :])
+    P_new[:, 6:9] = np.ascontiguousarray(P_new[:, 6:9]) @ np.ascontiguousarray(g.T)
+    P[:, :] = 0.5 * (P_new + P_new.T)
+    return dx
 
 
 def _quat_log(q: np.ndarray) -> np.ndarray:
@@ -223,7 +267,8 @@ class Ekf:
         self._baro_bias_known = False
         self.P = np.eye(N_ERR)
         self._F = np.eye(N_ERR)
-        self._q_diag = np.zeros(N_ERR)
+        self._q_rate = np.zeros(N_ERR)  # process noise per second, from params
+        self._q_rate_params: EkfParams | None = None
         self._last_gyro: np.ndarray | None = None
         self._last_accel: np.ndarray | None = None
         self._clear_output()
@@ -457,30 +502,20 @@ class Ekf:
         self._off_att *= _decay(p.output_tau_att_s, dt_total)
 
     def _predict(self, w: np.ndarray, a: np.ndarray, dt: float) -> None:
-        """Strapdown mean (Solà 5.4.1) and error-state covariance (Solà 7.2.3, 269–270)."""
-        r = quat_to_dcm(self.q_frd_to_ned)
-        acc_ned = r @ a + _GRAVITY_NED
-        self.pos_ned_m += (self.vel_ned_mps + 0.5 * dt * acc_ned) * dt
-        self.vel_ned_mps += acc_ned * dt
-        q = quat_multiply(self.q_frd_to_ned, _quat_exp(w * dt))
-        self.q_frd_to_ned = q / math.sqrt(float(q @ q))
-
-        F = self._F  # identity off the blocks written here, every step
-        F[0, 3] = F[1, 4] = F[2, 5] = dt
-        F[V_, TH] = -(r @ _skew(a)) * dt
-        F[V_, BA] = -r * dt
-        F[TH, TH] = np.eye(3) - _skew(w) * dt
-        F[6, 9] = F[7, 10] = F[8, 11] = -dt
+        """One prediction step of ``dt`` with bias-corrected rate ``w`` and force ``a``."""
         p = self.params
-        qd = self._q_diag
-        qd[V_] = p.accel_noise_mps2_rthz**2 * dt
-        qd[TH] = p.gyro_noise_radps_rthz**2 * dt
-        qd[BG] = p.gyro_bias_walk_radps2_rthz**2 * dt
-        qd[BA] = p.accel_bias_walk_mps3_rthz**2 * dt
-        qd[BB] = p.baro_bias_walk_mps_rthz**2 * dt
-        P = F @ self.P @ F.T
-        P[np.diag_indices(N_ERR)] += qd
-        self.P = P
+        if self._q_rate_params is not p:
+            q_rate = self._q_rate
+            q_rate[V_] = p.accel_noise_mps2_rthz**2
+            q_rate[TH] = p.gyro_noise_radps_rthz**2
+            q_rate[BG] = p.gyro_bias_walk_radps2_rthz**2
+            q_rate[BA] = p.accel_bias_walk_mps3_rthz**2
+            q_rate[BB] = p.baro_bias_walk_mps_rthz**2
+            self._q_rate_params = p
+        self.q_frd_to_ned = _propagate(
+            self.pos_ned_m, self.vel_ned_mps, self.q_frd_to_ned, self.P, self._F,
+            np.ascontiguousarray(w), np.ascontiguousarray(a), dt, self._q_rate,
+        )  # fmt: skip
 
     def _correct(self, name: str, innov: np.ndarray, H: np.ndarray, R: np.ndarray) -> bool:
         """Gated EKF update (Joseph form) and error injection and reset (Solà 7.3–7.4)."""
@@ -491,17 +526,7 @@ class Ekf:
         if not np.all(test <= self.params.gate_sigma**2):
             self.stats.rejected_gate[name] += 1
             return False
-        K = PHt / S[0, 0] if S.shape[0] == 1 else np.linalg.solve(S, PHt.T).T
-        dx = K @ innov
-        IKH = _EYE - K @ H
-        P = IKH @ self.P @ IKH.T + K @ R @ K.T
-        self._inject(dx)
-        # Reset Jacobian of the local attitude error (Solà 7.4.1, eq. 287), applied to the
-        # attitude rows and columns only, which is all it changes.
-        g = np.eye(3) - _skew(0.5 * dx[TH])
-        P[TH, :] = g @ P[TH, :]
-        P[:, TH] = P[:, TH] @ g.T
-        self.P = 0.5 * (P + P.T)
+        self._inject(_joseph_update(self.P, PHt, S, innov, H, R))
         self.stats.accepted[name] += 1
         return True
 

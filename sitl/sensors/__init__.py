@@ -105,3 +105,17 @@ class SensorSuite:
             baro=self.baro.sample(time_s, truth),
             mag=self.mag.sample(time_s, truth),
         )
+
+    def sample_cycle(
+        self, time_s: float, truth: VehicleState, imu_sums: np.ndarray, imu_count: int
+    ) -> SensorReadings:
+        """As ``sample``, when the plant ran ``imu_count`` steps since the last call: the IMU
+        averages their summed specific force and rate (``imu_sums``, 6), the others sample
+        ``truth``."""
+        self.imu.offer(imu_sums, imu_count)
+        return SensorReadings(
+            imu=self.imu.read(time_s),
+            gps=self.gps.sample(time_s, truth),
+            baro=self.baro.sample(time_s, truth),
+            mag=self.mag.sample(time_s, truth),
+        )

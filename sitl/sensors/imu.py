@@ -174,6 +174,15 @@ class Imu:
         self._sums[:3] += f_true
         self._sums[3:] += w_true
         self._offered += 1
+        return self.read(time_s)
+
+    def offer(self, sums: np.ndarray, count: int) -> None:
+        """Add ``count`` plant steps' summed specific force and body rate (6,) at once."""
+        self._sums += sums
+        self._offered += count
+
+    def read(self, time_s: float) -> ImuSample | None:
+        """The mean of what was offered since the last reading, if one is due at ``time_s``."""
         dt = self._clock.tick(time_s)
         if dt is None:
             return None

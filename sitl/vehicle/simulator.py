@@ -1,10 +1,10 @@
 """The simulated vehicle: plant, wind and sensors in the world, the autopilot on board.
 
-``Simulator.step()`` advances one physics step (1 kHz): the sensors sample the true state,
-the autopilot's estimator takes the samples, every ``control_period_steps`` steps the
-autopilot runs its control cycle (250 Hz), and the plant integrates the rotor commands in
-the wind. Pure simulation: no sockets and no wall clock (the MAVLink server and the pacer
-wrap it).
+``Simulator.cycle()`` advances one control period (250 Hz): the sensors sample the true
+state, the autopilot's estimator takes the samples, the autopilot runs its control cycle,
+and the plant integrates the rotor commands in the wind for ``control_period_steps``
+physics steps (1 kHz). Pure simulation: no sockets and no wall clock (the MAVLink server
+and the pacer wrap it).
 """
 
 from __future__ import annotations
@@ -68,7 +68,8 @@ class Simulator:
             field_ned_ga=self.sensors.mag.field_ned_ga,
         )  # fmt: skip
         self._command = np.zeros(dynamics.NUM_ROTORS)
-        self._steps = 0
+        self._imu_sums = np.zeros(6)  # the IMU's input summed over the last cycle's steps
+        self._imu_count = 0
         self._health_bits: tuple[float, SysStatusBits] | None = None  # (time, bits)
 
     @property
@@ -79,17 +80,26 @@ class Simulator:
     def control_dt_s(self) -> float:
         return self.config.dt_s * self.config.control_period_steps
 
-    def step(self) -> None:
+    def cycle(self) -> None:
+        """One control period: the sensors sample, the autopilot runs its control cycle, and
+        the plant integrates the held rotor commands for ``control_period_steps`` physics
+        steps in the wind of that period (one compiled call; the IMU averages those steps)."""
         plant = self.plant
         truth = plant.state
-        self.autopilot.sense(
-            self.sensors.sample(plant.time_s, truth, plant.specific_force_frd_mps2)
+        time_s = plant.time_s
+        if self._imu_count == 0:  # nothing integrated yet: the IMU feels the force right now
+            self._imu_sums[:3] = plant.specific_force_frd_mps2
+            self._imu_sums[3:] = truth.omega_frd_radps
+            self._imu_count = 1
+        readings = self.sensors.sample_cycle(time_s, truth, self._imu_sums, self._imu_count)
+        self.autopilot.sense(readings)
+        self._command = self.autopilot.control(time_s, self.control_dt_s)
+        air = self.wind.sample(time_s, self.control_dt_s, truth.pos_ned_m, truth.vel_ned_mps)
+        self._imu_sums[:] = 0.0
+        self._imu_count = self.config.control_period_steps
+        plant.step_many(
+            self._imu_count, self._command, air.velocity_ned_mps, air.force_ned_n, self._imu_sums
         )
-        if self._steps % self.config.control_period_steps == 0:
-            self._command = self.autopilot.control(plant.time_s, self.control_dt_s)
-        air = self.wind.sample(plant.time_s, plant.dt_s, truth.pos_ned_m, truth.vel_ned_mps)
-        plant.step(self._command, air.velocity_ned_mps, air.force_ned_n)
-        self._steps += 1
 
     def snapshot(self) -> VehicleSnapshot:
         ap = self.autopilot
