@@ -16,9 +16,19 @@ import math
 import signal
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
 
 from flightstack.airframe import AirframeError, builtin_airframes, load_airframe
-from flightstack.geodetic import DEFAULT_HOME, Home
+from flightstack.camera import DEFAULT_CAMERA, CameraError, camera_by_name
+from flightstack.geodetic import DEFAULT_HOME, Home, geodetic_to_ned
+from sitl.vehicle.mission_items import GLOBAL_FRAMES
+
+if TYPE_CHECKING:
+    from mission.plan import Plan
+    from sitl.vehicle.simulator import SimulatorConfig
+    from sitl.world import CameraPayload
 
 
 def _airframe(argv: list[str]) -> int:
@@ -72,8 +82,10 @@ def _non_negative(text: str) -> float:
 
 def _instance(text: str) -> int:
     value = int(text)
-    if not 0 <= value <= 9:
-        raise argparse.ArgumentTypeError(f"must be 0..9 (PX4 SITL's port layout), got {text}")
+    # PX4 SITL's port layout: the API link sends to 14540+i from 14580+i, so instances from
+    # 40 up reuse, as remote ports, the local ports of instances 0 up (as on PX4).
+    if not 0 <= value <= 99:
+        raise argparse.ArgumentTypeError(f"must be 0..99 (PX4 SITL's port layout), got {text}")
     return value
 
 
@@ -101,6 +113,26 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="write each link's traffic to DIR/<link>.tlog (MAVProxy format)",
     )
+    parser.add_argument(
+        "--world",
+        type=int,
+        metavar="SEED",
+        help="a desert survey world with locust patches, generated from SEED; the downward "
+        "camera then renders it when the mission triggers (writes frames and ground truth)",
+    )
+    parser.add_argument(
+        "--world-area",
+        metavar="FILE",
+        help="the world's extent: a GeoJSON/KML polygon or a .plan with a survey polygon "
+        "(default: the plan's extent plus 40 m, or 200 m around home)",
+    )
+    parser.add_argument("--camera", default=DEFAULT_CAMERA.name, help="camera preset name")
+    parser.add_argument(
+        "--frames",
+        metavar="DIR",
+        default="frames",
+        help="where the camera writes JPEGs, captures.jsonl and ground_truth.geojson",
+    )
     parser.add_argument("--plan", help="QGC .plan to load (with --autostart: fly it and exit)")
     parser.add_argument("--autostart", action="store_true", help="arm, fly --plan, land, exit")
     parser.add_argument("--json", action="store_true", help="end with one JSON line")
@@ -113,10 +145,7 @@ def _run(argv: list[str]) -> int:
     if args.autostart and not args.plan:
         parser.error("--autostart needs --plan FILE")
     from mission.plan import PlanError, load_plan
-    from sitl.mavlink.server import VehicleServer
-    from sitl.pacing import Pacer
-    from sitl.runner import VehicleRunner, fly_plan, px4_links
-    from sitl.vehicle.simulator import Simulator, SimulatorConfig
+    from sitl.vehicle.simulator import SimulatorConfig
 
     try:
         plan = load_plan(args.plan) if args.plan else None
@@ -128,7 +157,65 @@ def _run(argv: list[str]) -> int:
         wind_from_deg=args.wind_dir_deg, turbulence=args.turbulence, gnss=args.gnss,
         seed=args.seed, attitude_law=args.attitude,
     )  # fmt: skip
-    sim = Simulator(config)
+    camera = None
+    if args.world is not None:
+        try:
+            camera = _camera_payload(args, plan)
+        except (CameraError, ValueError, OSError) as exc:  # AreaError, WorldError too
+            print(f"sitl: error: --world: {exc}", file=sys.stderr)
+            return 1
+    try:
+        return _serve(args, config, plan, camera)
+    finally:
+        if camera is not None:
+            camera.close()
+
+
+def _world_area_ne_m(args: argparse.Namespace, plan: Plan | None) -> np.ndarray:
+    """The world polygon (K, 2) in N, E metres around home."""
+    if args.world_area:
+        from mission.area import load_area, to_local
+
+        area = load_area(args.world_area)
+        local = to_local(area.geometry, (args.home.lon_deg, args.home.lat_deg))
+        # Frames see past the survey boundary: the world extends 40 m beyond it.
+        outline = local.convex_hull.buffer(40.0, join_style="mitre")
+        return np.array(outline.exterior.coords[:-1])
+    points = [
+        geodetic_to_ned(item.lat_deg, item.lon_deg, args.home.alt_m, args.home)[:2]
+        for item in (plan.items if plan is not None else ())
+        if item.frame in GLOBAL_FRAMES and (item.x, item.y) != (0, 0)
+    ]
+    if points:
+        lo, hi = np.min(points, axis=0) - 40.0, np.max(points, axis=0) + 40.0
+    else:
+        lo, hi = np.array([-100.0, -100.0]), np.array([100.0, 100.0])
+    return np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
+
+
+def _camera_payload(args: argparse.Namespace, plan: Plan | None) -> CameraPayload:
+    from sitl.world import CameraPayload, generate_world
+
+    camera = camera_by_name(args.camera)
+    world = generate_world(args.world, _world_area_ne_m(args, plan), args.home)
+    frames = Path(args.frames)
+    payload = CameraPayload(world, camera, frames, args.home)
+    world.write_ground_truth(frames / "ground_truth.geojson")
+    return payload
+
+
+def _serve(
+    args: argparse.Namespace,
+    config: SimulatorConfig,
+    plan: Plan | None,
+    camera: CameraPayload | None,
+) -> int:
+    from sitl.mavlink.server import VehicleServer
+    from sitl.pacing import Pacer
+    from sitl.runner import VehicleRunner, fly_plan, px4_links
+    from sitl.vehicle.simulator import Simulator
+
+    sim = Simulator(config, camera)
     system_id = 1 + args.instance
     try:
         links = px4_links(args.instance, system_id)

@@ -368,7 +368,7 @@ def test_headless_plan_autostart_flies_lands_and_exits(tmp_path):
         (["--speedup", "-1"], 2, "--speedup"),
         (["--speedup", "nan"], 2, "--speedup"),
         (["--home", "9.6,41.8"], 2, "--home"),
-        (["--instance", "12"], 2, "--instance"),
+        (["--instance", "100"], 2, "--instance"),
         (["--turbulence", "gale"], 2, "--turbulence"),
         (["--autostart"], 2, "--plan"),
         (["--plan", "/no/such.plan", "--autostart"], 1, "--plan"),

@@ -228,13 +228,14 @@ class VehicleServer:
         reached = [M.MAVLink_mission_item_reached_message(seq) for seq, _ in self._reached]
         self._reached = [(s, n - 1) for s, n in self._reached if n > 1]
         changed |= any(m.clear_changed() for m in self.missions)
+        captured = [telemetry.camera_image_captured(i) for i in self.sim.captured_images()]
         due = [(link, link.due(self.sim.time_s)) for link in self.links]
         self._send_queued_params(limit=50)
-        if not (texts or reached or changed or any(names for _, names in due)):
+        if not (texts or reached or captured or changed or any(names for _, names in due)):
             return  # nothing to say: skip building the snapshot
         snapshot = self.sim.snapshot()
         for link, names in due:
-            for message in texts + reached:
+            for message in texts + reached + captured:
                 link.send(message)
             if changed:
                 link.send(telemetry.mission_current(snapshot))

@@ -236,6 +236,38 @@ def hil_state_quaternion(s: VehicleSnapshot) -> MAVLink_message:
     )  # fmt: skip
 
 
+@dataclass(frozen=True)
+class CapturedImage:
+    """One frame the camera took (or failed to take), as CAMERA_IMAGE_CAPTURED reports it."""
+
+    image_index: int
+    time_usec: int  # simulation time of the capture
+    time_utc_usec: int = 0  # 0: unknown
+    lat_deg: float = 0.0
+    lon_deg: float = 0.0
+    alt_msl_m: float = 0.0
+    relative_alt_m: float = 0.0
+    q_frd_to_ned: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+    file_url: str = ""
+    ok: bool = True
+
+
+FILE_URL_MAX_BYTES = 205  # CAMERA_IMAGE_CAPTURED.file_url
+
+
+def camera_image_captured(image: CapturedImage) -> MAVLink_message:
+    """CAMERA_IMAGE_CAPTURED (263) from the autopilot's camera, as PX4's camera_feedback
+    sends it: the vehicle's attitude when not gimballed, capture_result 1 on success."""
+    url = image.file_url.encode("utf-8")
+    return M.MAVLink_camera_image_captured_message(
+        image.time_usec // 1000, image.time_utc_usec, 1, _deg_e7(image.lat_deg),
+        _deg_e7(image.lon_deg), int(round(image.alt_msl_m * 1000)),
+        int(round(image.relative_alt_m * 1000)), [float(v) for v in image.q_frd_to_ned],
+        image.image_index, 1 if image.ok else 0,
+        url if len(url) <= FILE_URL_MAX_BYTES else b"",
+    )  # fmt: skip
+
+
 def statustext(severity: int, text: str) -> MAVLink_message:
     return M.MAVLink_statustext_message(severity, text.encode("utf-8")[:50], 0, 0)
 

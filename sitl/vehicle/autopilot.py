@@ -97,6 +97,8 @@ class Autopilot:
         self._takeoff_alt_m: float | None = None
         self._reposition_ned_m: tuple[float, float, float] | None = None
         self.nav_events: list[nav.NavEvent] = []
+        self.camera_triggers: list[nav.CameraTrigger] = []  # for the camera payload, if any
+        self.last_estimate: VehicleState | None = None  # what the last control cycle flew on
         self.time_s = 0.0
         self._next_land_check_s = 0.0
         self._next_position_s = 0.0
@@ -238,7 +240,7 @@ class Autopilot:
     def control(self, time_s: float, dt_s: float) -> np.ndarray:
         """One autopilot cycle: commander, navigator, loops, allocation; rotor commands out."""
         self.time_s = time_s
-        estimate = self.estimate
+        estimate = self.last_estimate = self.estimate
         health = self.health(time_s)
         c = self.commander
         c.update(time_s, self.land_detector.landed, health)
@@ -271,6 +273,8 @@ class Autopilot:
             self.battery.update(time_s, command, self.airframe)
         for event in self.navigator.pop_events():
             self.nav_events.append(event)
+            if isinstance(event, nav.CameraTrigger):
+                self.camera_triggers.append(event)
             if isinstance(event, nav.ModeChanged) and c.mode is FlightMode.AUTO_TAKEOFF:
                 if event.mode is nav.NavMode.LOITER:  # takeoff done: hold, as PX4
                     c.request_mode(FlightMode.AUTO_LOITER, time_s, health)

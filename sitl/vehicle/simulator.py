@@ -9,14 +9,18 @@ and the pacer wrap it).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
 from flightstack.airframe import load_airframe
 from flightstack.geodetic import DEFAULT_HOME, Home
+from flightstack.state import VehicleState
 from sitl import dynamics
-from sitl.mavlink.telemetry import VehicleSnapshot
+from sitl.mavlink.telemetry import CapturedImage, VehicleSnapshot
 from sitl.plant import Plant
 from sitl.sensors import GpsNoise, SensorSuite
 from sitl.vehicle.autopilot import Autopilot
@@ -51,9 +55,50 @@ class SimulatorConfig:
             raise ValueError(f"gnss must be 'rtk' or 'standard', got {self.gnss!r}")
 
 
+class CaptureRecordLike(Protocol):
+    """A frame written (``sitl.world.CaptureRecord`` is one); read-only fields."""
+
+    @property
+    def image_index(self) -> int: ...
+    @property
+    def time_usec(self) -> int: ...
+    @property
+    def time_utc_usec(self) -> int: ...
+    @property
+    def file_name(self) -> str: ...
+    @property
+    def lat_deg(self) -> float: ...
+    @property
+    def lon_deg(self) -> float: ...
+    @property
+    def alt_msl_m(self) -> float: ...
+    @property
+    def relative_alt_m(self) -> float: ...
+    @property
+    def q_frd_to_ned(self) -> tuple[float, float, float, float]: ...
+
+
+class CaptureFailureLike(Protocol):
+    @property
+    def image_index(self) -> int: ...
+    @property
+    def time_usec(self) -> int: ...
+
+
+class CameraPayload(Protocol):
+    """What the simulator needs of a camera (``sitl.world.CameraPayload`` is one)."""
+
+    frames_dir: Path
+
+    def capture(self, time_s: float, estimate: VehicleState, truth: VehicleState) -> int: ...
+    def completed(self) -> Sequence[CaptureRecordLike]: ...
+    def failed(self) -> Sequence[CaptureFailureLike]: ...
+
+
 class Simulator:
-    def __init__(self, config: SimulatorConfig) -> None:
+    def __init__(self, config: SimulatorConfig, camera: CameraPayload | None = None) -> None:
         self.config = config
+        self.camera = camera
         airframe = load_airframe(config.airframe)
         self.airframe = airframe
         wind_rng, sensor_rng = np.random.default_rng(config.seed).spawn(2)
@@ -94,12 +139,47 @@ class Simulator:
         readings = self.sensors.sample_cycle(time_s, truth, self._imu_sums, self._imu_count)
         self.autopilot.sense(readings)
         self._command = self.autopilot.control(time_s, self.control_dt_s)
+        self._trigger_camera(truth)
         air = self.wind.sample(time_s, self.control_dt_s, truth.pos_ned_m, truth.vel_ned_mps)
         self._imu_sums[:] = 0.0
         self._imu_count = self.config.control_period_steps
         plant.step_many(
             self._imu_count, self._command, air.velocity_ned_mps, air.force_ned_n, self._imu_sums
         )
+
+    def _trigger_camera(self, truth: VehicleState) -> None:
+        """Shoot the frames the navigator asked for, with the pose the autopilot flew on."""
+        triggers = self.autopilot.camera_triggers
+        if not triggers:
+            return
+        estimate = self.autopilot.last_estimate
+        if self.camera is not None and estimate is not None:
+            for trigger in triggers:
+                self.camera.capture(trigger.time_s, estimate, truth)
+        triggers.clear()
+
+    def captured_images(self) -> list[CapturedImage]:
+        """Frames the camera finished (or failed) since the last call, for the links."""
+        if self.camera is None:
+            return []
+        frames_dir = self.camera.frames_dir.resolve()
+        images = [
+            CapturedImage(
+                r.image_index,
+                r.time_usec,
+                r.time_utc_usec,
+                r.lat_deg,
+                r.lon_deg,
+                r.alt_msl_m,
+                r.relative_alt_m,
+                r.q_frd_to_ned,
+                (frames_dir / r.file_name).as_uri(),
+            )
+            for r in self.camera.completed()
+        ]
+        failed = self.camera.failed()
+        images += [CapturedImage(f.image_index, f.time_usec, ok=False) for f in failed]
+        return sorted(images, key=lambda image: image.image_index)
 
     def snapshot(self) -> VehicleSnapshot:
         ap = self.autopilot

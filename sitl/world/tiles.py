@@ -1,0 +1,268 @@
+"""Labelled tiles (locust / no locust) rendered from many random worlds and poses.
+
+Label rule (what "tile accuracy" means):
+
+- an insect *shows* in a tile when its whole body (its projected capsule, caps included)
+  lies inside the tile and it spans at least ``MIN_VISIBLE_LENGTH_PX`` pixels;
+- **positive (1)**: at least one insect shows (insects exist only inside patches, so the
+  tile is also inside a patch's area);
+- **negative (0)**: no part of any insect (body or shadow) reaches into the tile;
+- anything else (only cut or sub-visible insects) is ambiguous and dropped.
+
+Tiles come from worlds seeded by ``SeedSequence([TILE_DOMAIN, seed, world_index])``, so tile
+sets made with different ``seed`` values share no world, no pose and no insect: train on
+one seed and validate on another. Positives are aimed at a random patch (every kind of
+patch, dense bands and sparse solitarious adults alike); ``hard_negative_fraction`` of the
+negatives are aimed at a rock, shrub twig, dung pellet, twig or dark pebble.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import shapely
+
+from flightstack.camera import DEFAULT_CAMERA, R_NADIR_CAM_TO_FRD, Camera
+from flightstack.frames import quat_from_euler, quat_to_dcm
+from sitl.world.errors import RenderError, WorldError
+from sitl.world.render import frame_geometry, insect_capsules, render_frame
+from sitl.world.terrain import OBJECT_KINDS
+from sitl.world.world import World, generate_world
+
+#: Domain tag of the tile generator's seed sequences (frames of flights use other tags).
+TILE_DOMAIN = 0x711E5
+#: An insect shorter than this in the image does not count as showing (px).
+MIN_VISIBLE_LENGTH_PX = 2.0
+#: Side of the square world each batch of tiles is drawn from (m).
+TILE_WORLD_SIDE_M = 90.0
+
+_HARD_KINDS = tuple(OBJECT_KINDS.index(k) for k in ("pellet", "twig", "rock", "shrub", "pebble"))
+
+
+@dataclass
+class TileSet:
+    """Tiles, labels and per-tile metadata (one entry per tile in every array)."""
+
+    images: np.ndarray  # (N, tile_px, tile_px, 3) uint8 RGB
+    labels: np.ndarray  # (N,) int64, 1 = locust
+    world_seed: np.ndarray  # (N,) int64
+    altitude_m: np.ndarray
+    gsd_m: np.ndarray  # at the tile centre
+    tilt_rad: np.ndarray
+    yaw_rad: np.ndarray
+    insects: np.ndarray  # insects that show in the tile
+    patch_id: np.ndarray  # the aimed patch, -1 for negatives
+    stage: np.ndarray  # "hopper" | "adult" | "" (negatives)
+    phase: np.ndarray  # "solitary" | "gregarious" | ""
+    density_per_m2: np.ndarray  # the aimed patch's, 0 for negatives
+    negative_kind: np.ndarray  # "desert" | "pebble" | "pellet" | "twig" | "rock" | "shrub" | ""
+    centre_ne_m: np.ndarray  # (N, 2) ground under the tile centre, in its world
+    meta: dict[str, object] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    def save(self, path: str | Path) -> None:
+        """Write the set to one ``.npz`` file."""
+        arrays = {k: v for k, v in self.__dict__.items() if isinstance(v, np.ndarray)}
+        np.savez_compressed(Path(path), **arrays)  # type: ignore[arg-type]
+
+    @classmethod
+    def load(cls, path: str | Path) -> TileSet:
+        try:
+            with np.load(Path(path), allow_pickle=False) as data:
+                return cls(**{k: data[k] for k in data.files})
+        except (OSError, ValueError, TypeError, KeyError) as exc:
+            raise WorldError(f"{path}: not a tile set ({exc})") from exc
+
+
+def render_tiles(
+    seed: int,
+    count: int,
+    tile_px: int = 128,
+    positive_fraction: float = 0.5,
+    camera: Camera = DEFAULT_CAMERA,
+    *,
+    altitude_range_m: tuple[float, float] = (20.0, 40.0),
+    max_tilt_rad: float = math.radians(8.0),
+    hard_negative_fraction: float = 0.5,
+    tiles_per_world: int = 48,
+    progress: bool = False,
+) -> TileSet:
+    """``count`` labelled tiles, about ``positive_fraction`` of them positive."""
+    if count < 0:
+        raise WorldError(f"tile count must be >= 0, got {count}")
+    if not 8 <= tile_px <= min(camera.image_width_px, camera.image_height_px):
+        raise WorldError(f"tile_px must be between 8 and the image size, got {tile_px}")
+    if not 0.0 <= positive_fraction <= 1.0:
+        raise WorldError(f"positive_fraction must be in [0, 1], got {positive_fraction}")
+    lo, hi = altitude_range_m
+    if not 0.5 < lo <= hi:
+        raise WorldError(
+            f"altitude_range_m must be increasing and above 0.5 m, got {altitude_range_m}"
+        )
+    images = np.zeros((count, tile_px, tile_px, 3), dtype=np.uint8)
+    rows: list[tuple] = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=count, unit="tile", desc="tiles")
+    world_index = 0
+    side = TILE_WORLD_SIDE_M
+    area = np.array([[0.0, 0.0], [0.0, side], [side, side], [side, 0.0]])
+    while len(rows) < count:
+        ss = np.random.SeedSequence([TILE_DOMAIN, int(seed) & 0xFFFFFFFF, world_index])
+        world_seed = int(ss.generate_state(1, np.uint32)[0])
+        rng = np.random.default_rng(ss)
+        world = generate_world(world_seed, area, patch_count=int(rng.integers(5, 9)))
+        world_index += 1
+        if not world.patches:
+            continue
+        shapes = [shapely.Polygon(p.polygon_ne_m).buffer(1.0) for p in world.patches]
+        patches_union = shapely.union_all(shapes)
+        made = 0
+        attempts = 0
+        while made < tiles_per_world and len(rows) < count and attempts < 4 * tiles_per_world:
+            attempts += 1
+            positive = bool(rng.uniform() < positive_fraction)
+            tile = _one_tile(rng, world, camera, tile_px, positive, altitude_range_m,
+                             max_tilt_rad, hard_negative_fraction, patches_union)  # fmt: skip
+            if tile is None:
+                continue
+            img, row = tile
+            images[len(rows)] = img
+            rows.append((world_seed, *row))
+            made += 1
+            if bar is not None:
+                bar.update(1)
+    if bar is not None:
+        bar.close()
+    cols = list(zip(*rows, strict=True)) if rows else [()] * 13
+    return TileSet(
+        images=images,
+        labels=np.array(cols[1], dtype=np.int64),
+        world_seed=np.array(cols[0], dtype=np.int64),
+        altitude_m=np.array(cols[2], dtype=float),
+        gsd_m=np.array(cols[3], dtype=float),
+        tilt_rad=np.array(cols[4], dtype=float),
+        yaw_rad=np.array(cols[5], dtype=float),
+        insects=np.array(cols[6], dtype=np.int64),
+        patch_id=np.array(cols[7], dtype=np.int64),
+        stage=np.array(cols[8], dtype="<U8"),
+        phase=np.array(cols[9], dtype="<U10"),
+        density_per_m2=np.array(cols[10], dtype=float),
+        negative_kind=np.array(cols[11], dtype="<U8"),
+        centre_ne_m=np.array(cols[12], dtype=float).reshape(-1, 2),
+        meta={"seed": int(seed), "tile_px": tile_px, "camera": camera.name},
+    )
+
+
+def _one_tile(
+    rng: np.random.Generator, world: World, camera: Camera, tile_px: int, positive: bool,
+    altitude_range_m: tuple[float, float], max_tilt_rad: float, hard_fraction: float,
+    patches_union: shapely.Geometry,
+) -> tuple[np.ndarray, tuple] | None:  # fmt: skip
+    altitude = float(rng.uniform(*altitude_range_m))
+    yaw = float(rng.uniform(-math.pi, math.pi))
+    tilt_dir = rng.uniform(0, 2 * math.pi)
+    tilt = float(max_tilt_rad * math.sqrt(rng.uniform()))
+    q = quat_from_euler(tilt * math.cos(tilt_dir), tilt * math.sin(tilt_dir), yaw)
+    width, height = camera.image_width_px, camera.image_height_px
+    u0 = int(rng.integers(0, width - tile_px + 1))
+    v0 = int(rng.integers(0, height - tile_px + 1))
+    margin = 6 if tile_px > 24 else 0
+    tu = u0 + rng.uniform(margin, tile_px - 1 - margin)
+    tv = v0 + rng.uniform(margin, tile_px - 1 - margin)
+
+    negative_kind = ""
+    patch_id = -1
+    if positive:
+        patch = world.patches[int(rng.integers(0, len(world.patches)))]
+        members = np.nonzero(world.insects.patch_id == patch.patch_id)[0]
+        if len(members) == 0:
+            return None
+        i = int(members[rng.integers(0, len(members))])
+        target = np.array([world.insects.n_m[i], world.insects.e_m[i]])
+        patch_id = patch.patch_id
+    else:
+        aimed = _negative_target(rng, world, hard_fraction, patches_union)
+        if aimed is None:
+            return None
+        target, negative_kind = aimed
+    # Put the vehicle where the ray through (tu, tv) meets the target on the ground.
+    ray_cam = np.linalg.inv(camera.intrinsics) @ np.array([tu, tv, 1.0])
+    ray = quat_to_dcm(q) @ R_NADIR_CAM_TO_FRD @ ray_cam
+    t = altitude / ray[2]
+    pos = np.array([target[0] - t * ray[0], target[1] - t * ray[1], -altitude])
+    window = (u0, v0, tile_px, tile_px)
+    try:
+        geo = frame_geometry(camera, pos, q, window)
+    except RenderError:
+        return None
+    shown, touched = _insects_in_tile(world, geo, tile_px)
+    if positive and shown == 0:
+        return None
+    if not positive and touched:
+        return None
+    img = render_frame(world, camera, pos, q, rng, window=window)
+    centre = geo.h_img_to_ground @ np.array([u0 + tile_px / 2 - 0.5, v0 + tile_px / 2 - 0.5, 1])
+    centre = centre[:2] / centre[2]
+    gsd = altitude / ray[2] * ray_cam[2] / np.linalg.norm(ray_cam) / camera.intrinsics[0, 0]
+    if positive:
+        p = world.patches[patch_id]
+        info = (1, altitude, gsd, tilt, yaw, shown, patch_id, p.stage, p.phase,
+                p.density_per_m2, "", centre)  # fmt: skip
+    else:
+        info = (0, altitude, gsd, tilt, yaw, 0, -1, "", "", 0.0, negative_kind, centre)
+    return img, info
+
+
+def _insects_in_tile(world: World, geo, tile_px: int) -> tuple[int, bool]:  # type: ignore[no-untyped-def]
+    """How many insects show wholly in the tile, and whether any insect touches it."""
+    bodies, shadows = insect_capsules(world, geo)
+    if len(bodies) == 0:
+        return 0, False
+    u0, v0, s = geo.project(bodies.n0, bodies.e0)
+    u1, v1, _ = geo.project(bodies.n1, bodies.e1)
+    r = bodies.radius_m * s
+    su0, sv0, _ = geo.project(shadows.n0, shadows.e0)
+    su1, sv1, _ = geo.project(shadows.n1, shadows.e1)
+    lo_u = np.minimum.reduce([u0, u1, su0, su1]) - r - 1.5
+    hi_u = np.maximum.reduce([u0, u1, su0, su1]) + r + 1.5
+    lo_v = np.minimum.reduce([v0, v1, sv0, sv1]) - r - 1.5
+    hi_v = np.maximum.reduce([v0, v1, sv0, sv1]) + r + 1.5
+    # Reach of the lens blur included (1.5 px), pixel centres at 0 .. tile_px - 1.
+    edge = tile_px - 0.5
+    touched = (hi_u > -0.5) & (lo_u < edge) & (hi_v > -0.5) & (lo_v < edge)
+    length = np.hypot(u1 - u0, v1 - v0) + 2 * r
+    inside = (
+        (np.minimum(u0, u1) - r >= -0.5) & (np.maximum(u0, u1) + r <= edge)
+        & (np.minimum(v0, v1) - r >= -0.5) & (np.maximum(v0, v1) + r <= edge)
+    )  # fmt: skip
+    shown = int(np.count_nonzero(inside & (length >= MIN_VISIBLE_LENGTH_PX)))
+    return shown, bool(np.any(touched))
+
+
+def _negative_target(
+    rng: np.random.Generator, world: World, hard_fraction: float, patches_union: shapely.Geometry
+) -> tuple[np.ndarray, str] | None:
+    n_min, e_min = world.area_ne_m.min(axis=0)
+    n_max, e_max = world.area_ne_m.max(axis=0)
+    point = np.array([rng.uniform(n_min, n_max), rng.uniform(e_min, e_max)])
+    kind = "desert"
+    if rng.uniform() < hard_fraction:
+        objs = world.terrain.objects_in(point[0] - 3, point[1] - 3, point[0] + 3, point[1] + 3)
+        want = _HARD_KINDS[int(rng.integers(0, len(_HARD_KINDS)))]
+        idx = np.nonzero(objs.kinds == want)[0]
+        if len(idx):
+            j = int(idx[rng.integers(0, len(idx))])
+            b = objs.bodies
+            point = np.array([0.5 * (b.n0[j] + b.n1[j]), 0.5 * (b.e0[j] + b.e1[j])])
+            kind = OBJECT_KINDS[want]
+    if shapely.contains_xy(patches_union, point[0], point[1]):
+        return None
+    return point, kind
