@@ -132,7 +132,16 @@ class FuzzySystem:
 
         See the module docstring: ψ(0, 0) = 0, ψ(-s, -ṡ) = -ψ(s, ṡ), ψ → 1 for S, Ṡ ≫ 0.
         """
-        return np.clip(self.odd_part(s_norm, sdot_norm) * (-1.0 / self.f_max), -1.0, 1.0)
+        s = np.ascontiguousarray(s_norm, dtype=float)
+        sd = np.ascontiguousarray(sdot_norm, dtype=float)
+        if s.ndim != 1 or s.shape != sd.shape:
+            raise ValueError(f"S and Ṡ must be 1-D of one length, got {s.shape} and {sd.shape}")
+        out = np.empty(s.shape[0])
+        _mamdani(
+            s, sd, self.centres, self._inv_two_var, self._cell_label, self._out_mf,
+            UNIVERSE[0], UNIVERSE[1], self._w_num, self._w_den, True, out,
+        )  # fmt: skip
+        return np.clip(out * (-1.0 / self.f_max), -1.0, 1.0)
 
 
 def centroid_weights(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
