@@ -1,6 +1,6 @@
 """SITL vehicle speed: a headless AUTO mission at full speed with all telemetry encoded, and
 how well ``--speedup 10`` holds simulation time to ten times the wall clock with a live
-MAVSDK client.
+MAVSDK client while the vehicle flies its mission.
 
     python tools/bench_vehicle.py [--skip-speedup]
 
@@ -48,8 +48,11 @@ def headless_rtf() -> dict[str, float]:
     }
 
 
-async def _watch_sim_time(seconds: float) -> tuple[float, float]:
+async def _watch_sim_time_in_flight(seconds: float) -> tuple[float, float]:
+    """Arm, start the vehicle's mission and compare HIGHRES_IMU time with the wall clock."""
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
     config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
@@ -59,6 +62,11 @@ async def _watch_sim_time(seconds: float) -> tuple[float, float]:
         if drone is None:
             raise RuntimeError("MAVSDK found no autopilot")
         telemetry = TelemetryAsync(drone)
+        async for health in telemetry.subscribe_health_all_ok():
+            if health:
+                break
+        await ActionAsync(drone).arm()
+        await MissionRawAsync(drone).start_mission()
         first: tuple[float, float] | None = None
         async for imu in telemetry.subscribe_imu():  # HIGHRES_IMU, stamped in sim time
             now = time.monotonic()
@@ -70,12 +78,13 @@ async def _watch_sim_time(seconds: float) -> tuple[float, float]:
 
 
 def speedup10_error(seconds: float = 10.0) -> dict[str, float]:
+    """The demo mission flown at ``--speedup 10`` while MAVSDK watches."""
     process = subprocess.Popen(
-        [sys.executable, "-m", "sitl", "--instance", "8", "--speedup", "10"],
+        [sys.executable, "-m", "sitl", "--instance", "8", "--speedup", "10", "--plan", str(PLAN)],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
     try:
-        wall, sim = asyncio.run(_watch_sim_time(seconds))
+        wall, sim = asyncio.run(_watch_sim_time_in_flight(seconds))
     finally:
         process.terminate()
         process.wait(timeout=10)
