@@ -23,8 +23,9 @@ from flightstack.state import VehicleState
 M = mavlink2
 
 # AUTOPILOT_VERSION.capabilities as PX4 reports them (mavlink_main.cpp send_autopilot_capabilities),
-# less MAVLink FTP, which this vehicle does not serve: clients that see the bit try FTP first
-# and wait for it to time out.
+# less what this vehicle does not serve: MAVLink FTP (clients that see the bit try FTP first
+# and wait for it to time out), and geofence and rally-point storage (uploads of those
+# mission types are refused with MAV_MISSION_NO_SPACE, so the bits would promise too much).
 PX4_CAPABILITIES = (
     M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
     | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
@@ -35,8 +36,6 @@ PX4_CAPABILITIES = (
     | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
     | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
     | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-    | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
-    | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
 )
 FLIGHT_SW_VERSION = (
     (1 << 24) | (15 << 16) | (0 << 8) | 255
