@@ -234,15 +234,17 @@ class VehicleServer:
         if not (texts or reached or captured or changed or any(names for _, names in due)):
             return  # nothing to say: skip building the snapshot
         snapshot = self.sim.snapshot()
+        built: dict[str, mavlink2.MAVLink_message | None] = {}
         for link, names in due:
             for message in texts + reached + captured:
                 link.send(message)
             if changed:
                 link.send(telemetry.mission_current(snapshot))
             for name in names:
-                message = telemetry.BUILDERS[name](snapshot)
-                if message is not None:
-                    link.send(message)
+                if name not in built:  # a stream due on both links is built once
+                    built[name] = telemetry.BUILDERS[name](snapshot)
+                if built[name] is not None:
+                    link.send(built[name])
 
     def _send_queued_params(self, limit: int) -> None:
         params = self.sim.autopilot.params

@@ -195,9 +195,10 @@ class Simulator:
         airspeed = float(
             np.linalg.norm(self.plant.state.vel_ned_mps - self.wind.mean_velocity_ned_mps())
         )
+        estimate = ap.last_estimate if ap.last_estimate is not None else ap.estimate
         return VehicleSnapshot(
             time_s=self.time_s,
-            estimate=ap.estimate,
+            estimate=estimate,
             truth=self.plant.state,
             home=self.config.home,
             armed=c.armed,
