@@ -1,4 +1,4 @@
-"""QGroundControl ``.plan`` files: read them into the vehicle's mission items.
+"""QGroundControl ``.plan`` files: read them into the vehicle's mission items, and write them.
 
 The format is QGC's (``docs/en/qgc-dev-guide/file_formats/plan.md``; the code writes survey
 version 5 and TransectStyleComplexItem version 2). The reading rules are MAVSDK's importer
@@ -21,15 +21,23 @@ Every problem raises ``PlanError`` naming the file and the JSON path of the item
 
 The parsed JSON is kept in ``Plan.raw`` so a writer can round-trip what it does not model
 (geofence, rally points, survey settings).
+
+Writing (``write_plan``) is the inverse: ``raw`` is written unchanged while it still
+describes the plan's items (so a survey ComplexItem survives read → write → read), else the
+items are written as QGC ``SimpleItem`` entries (``SimpleMissionItem::save``: lat/lon back to
+degrees, NaN as ``null``, ``Altitude``/``AltitudeMode`` on positioned items).
+``plan_from_items`` builds a ``Plan`` from bare items, e.g. a mission downloaded from a
+vehicle.
 """
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import os
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import astuple, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -274,3 +282,169 @@ def _kind(value: Any) -> str:
     if isinstance(value, Mapping):
         return "an object"
     return type(value).__name__
+
+
+# -- writing --------------------------------------------------------------------------
+
+#: What QGC writes for a multicopter PX4 plan (MAV_AUTOPILOT_PX4, MAV_TYPE_QUADROTOR).
+FIRMWARE_TYPE_PX4 = 12
+VEHICLE_TYPE_QUADROTOR = 2
+#: ``QGroundControlQmlGlobal::AltitudeMode``: 1 relative to home, 2 AMSL, 4 terrain frame.
+ALTITUDE_MODE_RELATIVE = 1
+ALTITUDE_MODE_ABSOLUTE = 2
+ALTITUDE_MODE_TERRAIN_FRAME = 4
+_FRAME_GLOBAL_TERRAIN_ALT = 10
+_ALTITUDE_MODE_BY_FRAME = {
+    0: ALTITUDE_MODE_ABSOLUTE,
+    5: ALTITUDE_MODE_ABSOLUTE,
+    3: ALTITUDE_MODE_RELATIVE,
+    6: ALTITUDE_MODE_RELATIVE,
+    _FRAME_GLOBAL_TERRAIN_ALT: ALTITUDE_MODE_TERRAIN_FRAME,
+    11: ALTITUDE_MODE_TERRAIN_FRAME,
+}
+GROUND_STATION = "locust-flightstack"
+
+
+def empty_document(
+    planned_home: tuple[float, float, float], cruise_speed_mps: float, hover_speed_mps: float
+) -> dict[str, Any]:
+    """A ``.plan`` document with no items, the fields in QGC's order (``PlanMasterController``)."""
+    return {
+        "fileType": PLAN_FILE_TYPE,
+        "geoFence": {"circles": [], "polygons": [], "version": GEOFENCE_VERSION},
+        "groundStation": GROUND_STATION,
+        "mission": {
+            "cruiseSpeed": _json_number(cruise_speed_mps),
+            "firmwareType": FIRMWARE_TYPE_PX4,
+            "globalPlanAltitudeMode": ALTITUDE_MODE_RELATIVE,
+            "hoverSpeed": _json_number(hover_speed_mps),
+            "items": [],
+            "plannedHomePosition": [_json_number(v) for v in planned_home],
+            "vehicleType": VEHICLE_TYPE_QUADROTOR,
+            "version": MISSION_VERSION,
+        },
+        "rallyPoints": {"points": [], "version": RALLY_POINTS_VERSION},
+        "version": PLAN_VERSION,
+    }
+
+
+def simple_item_json(item: MissionItem, do_jump_id: int, top_level: bool = True) -> dict[str, Any]:
+    """One ``SimpleItem`` as QGC's ``SimpleMissionItem::save`` writes it.
+
+    The inverse of the reader: lat/lon back to degrees (``x / 1e7``) outside the MISSION
+    frame, NaN params as ``null``. Top-level items with a global frame carry QGC's
+    ``Altitude`` / ``AltitudeMode`` / ``AMSLAltAboveTerrain`` (survey sub-items do not, as in
+    ``MissionItem::save``).
+    """
+    if item.frame == FRAME_MISSION:
+        p5: float | int = item.x
+        p6: float | int = item.y
+    else:
+        p5, p6 = item.x / LATLON_SCALE, item.y / LATLON_SCALE
+    params = [item.param1, item.param2, item.param3, item.param4, p5, p6, item.z]
+    out: dict[str, Any] = {}
+    if top_level and item.frame in _ALTITUDE_MODE_BY_FRAME:
+        out["AMSLAltAboveTerrain"] = None
+        out["Altitude"] = _json_param(item.z, item.seq)
+        out["AltitudeMode"] = _ALTITUDE_MODE_BY_FRAME[item.frame]
+    out.update(
+        {
+            "autoContinue": bool(item.autocontinue),
+            "command": item.command,
+            "doJumpId": do_jump_id,
+            "frame": item.frame,
+            "params": [_json_param(v, item.seq) for v in params],
+            "type": "SimpleItem",
+        }
+    )
+    return out
+
+
+def plan_from_items(
+    items: Sequence[MissionItem],
+    planned_home: tuple[float, float, float],
+    cruise_speed_mps: float = 15.0,
+    hover_speed_mps: float = 5.0,
+) -> Plan:
+    """A ``Plan`` of simple items (e.g. a mission downloaded from a vehicle).
+
+    The items are renumbered 0..n-1 with the first current, as ``load_plan`` numbers them;
+    ``raw`` is the document ``write_plan`` will write. Raises ``PlanError`` for values a
+    ``.plan`` cannot hold (non-finite params other than NaN, lat/lon out of range).
+    """
+    doc = empty_document(planned_home, cruise_speed_mps, hover_speed_mps)
+    doc["mission"]["items"] = [simple_item_json(item, n + 1) for n, item in enumerate(items)]
+    return parse_plan(doc, source="<mission items>")
+
+
+def plan_document(plan: Plan) -> dict[str, Any]:
+    """The JSON document for ``plan``.
+
+    ``plan.raw`` is written as it is when it still describes ``plan`` (so survey
+    ComplexItems, geofence and rally points survive a read → write → read); otherwise the
+    items are written as simple items, keeping ``raw``'s geofence and rally points.
+    """
+    if plan.raw:
+        try:
+            again = parse_plan(plan.raw, source="<plan.raw>")
+        except PlanError:
+            again = None
+        if again is not None and _same_plan(again, plan):
+            return copy.deepcopy(plan.raw)
+    doc = plan_from_items(
+        plan.items, plan.planned_home, plan.cruise_speed_mps, plan.hover_speed_mps
+    ).raw
+    for section in ("geoFence", "rallyPoints"):
+        if isinstance(plan.raw.get(section), Mapping):
+            doc[section] = copy.deepcopy(dict(plan.raw[section]))
+    return doc
+
+
+def write_plan(plan: Plan, path: str | os.PathLike[str]) -> None:
+    """Write ``plan`` as a QGC ``.plan`` file (atomically: a temporary file, then a rename).
+
+    Raises ``PlanError`` naming the file when it cannot be written; an existing file is
+    left as it was.
+    """
+    p = Path(path)
+    text = json.dumps(plan_document(plan), indent=4, allow_nan=False) + "\n"
+    tmp = p.with_name(f".{p.name}.tmp")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, p)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise PlanError(f"{p}: cannot write plan file: {exc}") from exc
+
+
+def _same_plan(a: Plan, b: Plan) -> bool:
+    return (
+        _items_key(a.items) == _items_key(b.items)
+        and a.planned_home == b.planned_home
+        and a.cruise_speed_mps == b.cruise_speed_mps
+        and a.hover_speed_mps == b.hover_speed_mps
+    )
+
+
+def _items_key(items: Sequence[MissionItem]) -> list[tuple[Any, ...]]:
+    """Items compared field by field with NaN equal to NaN."""
+    return [
+        tuple("nan" if isinstance(v, float) and math.isnan(v) else v for v in astuple(i))
+        for i in items
+    ]
+
+
+def _json_number(value: float) -> float | int:
+    """Integral floats as JSON integers, as QGC writes them (``20``, not ``20.0``)."""
+    v = float(value)
+    if not math.isfinite(v):
+        raise PlanError(f"cannot write {value!r} into a .plan file")
+    return int(v) if v.is_integer() and abs(v) < 2**53 else v
+
+
+def _json_param(value: float | int, seq: int) -> float | int | None:
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    if isinstance(value, float) and not math.isfinite(value):
+        raise PlanError(f"mission item {seq}: {value!r} cannot be written into a .plan file")
+    return _json_number(value)

@@ -1,14 +1,24 @@
-"""QGC .plan reading (mission.plan): the survey_locust.md §1.2 example and its errors."""
+"""QGC .plan files (mission.plan): the survey_locust.md §1.2 example, errors, writing."""
 
 from __future__ import annotations
 
 import copy
 import json
 import math
+from dataclasses import astuple, replace
+from pathlib import Path
 
 import pytest
 
-from mission.plan import Plan, PlanError, load_plan, parse_plan
+from mission.plan import (
+    Plan,
+    PlanError,
+    load_plan,
+    parse_plan,
+    plan_document,
+    plan_from_items,
+    write_plan,
+)
 from sitl.vehicle import mission_items as mi
 from sitl.vehicle.mission_store import MissionStore, validate_mission
 
@@ -190,3 +200,95 @@ def test_empty_mission_is_fine():
 
 def test_parse_accepts_a_decoded_document():
     assert len(parse_plan(copy.deepcopy(EXAMPLE)).items) == 7
+
+
+# -- writing (write_plan, plan_from_items) -------------------------------------------------
+
+AREAS = Path(__file__).resolve().parents[1] / "mission" / "areas"
+
+
+def _key(items):
+    return [tuple("nan" if isinstance(v, float) and math.isnan(v) else v for v in astuple(i))
+            for i in items]  # fmt: skip
+
+
+def _same(a: Plan, b: Plan) -> None:
+    assert _key(a.items) == _key(b.items)
+    assert (a.planned_home, a.cruise_speed_mps, a.hover_speed_mps) == (
+        b.planned_home, b.cruise_speed_mps, b.hover_speed_mps)  # fmt: skip
+
+
+def test_read_write_read_is_lossless_and_keeps_the_survey(plan_file, tmp_path):
+    plan = load_plan(plan_file)
+    out = tmp_path / "again.plan"
+    write_plan(plan, out)
+    again = load_plan(out)
+    _same(plan, again)
+    assert again.raw == EXAMPLE  # the ComplexItem, geofence and rally points survive
+
+
+def test_survey_plan_round_trip(tmp_path):
+    from mission.area import load_area
+    from mission.survey import SurveySettings, plan_survey
+
+    survey = plan_survey(load_area(AREAS / "field_small.kml"), SurveySettings())
+    first = tmp_path / "a.plan"
+    write_plan(survey.plan, first)
+    one = load_plan(first)
+    _same(survey.plan, one)
+    second = tmp_path / "b.plan"
+    write_plan(one, second)
+    assert first.read_text() == second.read_text()
+    doc = json.loads(first.read_text())
+    complex_item = doc["mission"]["items"][2]
+    transect = complex_item["TransectStyleComplexItem"]
+    versions = (complex_item["version"], transect["version"], transect["CameraCalc"]["version"])
+    assert versions == (5, 2, 1)
+    assert doc["geoFence"]["polygons"][0]["inclusion"] is False  # the hole, as a no-fly fence
+
+
+def test_plan_from_items_round_trip(tmp_path):
+    items = [
+        mi.MissionItem(7, mi.FRAME_GLOBAL_RELATIVE_ALT, 22, 0, 1, 0.0, 0.0, 0.0, math.nan,
+                       96000000, 418500000, 12.5),
+        mi.MissionItem(8, mi.FRAME_GLOBAL_RELATIVE_ALT_INT, 16, 1, 1, 2.0, 1.0, 0.0, 45.0,
+                       -96000011, -418500019, 12.5),
+        mi.MissionItem(9, mi.FRAME_MISSION, 206, 0, 0, 5.2, 0.0, 1.0, 0.0, 3, -2, math.nan),
+        mi.MissionItem(10, mi.FRAME_GLOBAL, 16, 0, 1, 0.0, 0.0, 0.0, math.nan, 1, 2, 1230.0),
+        mi.MissionItem(11, mi.FRAME_MISSION, 20, 0, 1, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0),
+    ]  # fmt: skip
+    plan = plan_from_items(items, (9.6, 41.85, 1200.0), 12.0, 4.5)
+    assert [i.seq for i in plan.items] == list(range(5))
+    assert [i.current for i in plan.items] == [1, 0, 0, 0, 0]
+    renumbered = [replace(i, seq=k, current=int(k == 0)) for k, i in enumerate(items)]
+    assert _key(plan.items) == _key(renumbered)
+    out = tmp_path / "download.plan"
+    write_plan(plan, out)
+    again = load_plan(out)
+    _same(plan, again)
+    assert (again.cruise_speed_mps, again.hover_speed_mps) == (12.0, 4.5)
+    assert validate_mission(again.items)[0] == 0
+
+
+def test_changed_items_are_written_as_simple_items_keeping_the_fences(plan_file):
+    plan = load_plan(plan_file)
+    moved = replace(plan, items=plan.items[:2])
+    doc = plan_document(moved)
+    assert [i["type"] for i in doc["mission"]["items"]] == ["SimpleItem", "SimpleItem"]
+    assert doc["geoFence"] == EXAMPLE["geoFence"]
+    _same(parse_plan(doc), moved)
+
+
+def test_write_errors(tmp_path, plan_file):
+    plan = load_plan(plan_file)
+    with pytest.raises(PlanError, match="cannot write"):
+        write_plan(plan, tmp_path / "missing" / "x.plan")
+    target = tmp_path / "keep.plan"
+    target.write_text("old")
+    bad = mi.MissionItem(0, 3, 16, 1, 1, math.inf, 0.0, 0.0, 0.0, 1, 1, 10.0)
+    with pytest.raises(PlanError, match="inf"):
+        write_plan(replace(plan, items=(bad,), raw={}), target)
+    assert target.read_text() == "old"
+    with pytest.raises(PlanError, match="latitude"):
+        plan_from_items([mi.MissionItem(0, 3, 16, 1, 1, 0, 0, 0, 0, 950_000_000, 0, 10.0)],
+                        (0.0, 0.0, 0.0))  # fmt: skip

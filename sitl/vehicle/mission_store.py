@@ -65,8 +65,9 @@ MAV_MISSION_INVALID_SEQUENCE = 13
 MAV_MISSION_DENIED = 14
 MAV_MISSION_OPERATION_CANCELLED = 15
 
-#: Items a mission may hold: PX4's NUM_MISSIONS_SUPPORTED on flight controllers (500).
-MAX_MISSION_ITEMS = 500
+#: Items a mission may hold: PX4's NUM_MISSIONS_SUPPORTED under SITL (__PX4_POSIX builds,
+#: navigation.h: UINT16_MAX - 1, allocated as needed); flight controllers hold 2000.
+MAX_MISSION_ITEMS = 65534
 
 #: Commands that fly to a position: they need a global frame and a valid lat/lon/alt.
 POSITION_COMMANDS = frozenset({NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LAND, NAV_TAKEOFF})
