@@ -27,7 +27,7 @@ from sitl.vehicle.mission_items import GLOBAL_FRAMES
 
 if TYPE_CHECKING:
     from mission.plan import Plan
-    from sitl.vehicle.simulator import SimulatorConfig
+    from sitl.vehicle.simulator import Simulator, SimulatorConfig
     from sitl.world import CameraPayload
 
 
@@ -204,6 +204,19 @@ def _camera_payload(args: argparse.Namespace, plan: Plan | None) -> CameraPayloa
     return payload
 
 
+def _warm_up(sim: Simulator) -> None:
+    """Fly a scratch vehicle for half a second, so that the compiled kernels are loaded (or
+    compiled, on a fresh install) before the ports open rather than mid-flight, where a
+    pause of seconds would look like a lost link to the clients."""
+    for _ in range(25):
+        sim.cycle()
+    sim.autopilot.command(400, (1.0, 21196.0), sim.time_s)  # forced arm
+    sim.autopilot.command(22, (), sim.time_s)  # take off
+    for _ in range(100):
+        sim.cycle()
+    sim.snapshot()
+
+
 def _serve(
     args: argparse.Namespace,
     config: SimulatorConfig,
@@ -215,6 +228,7 @@ def _serve(
     from sitl.runner import VehicleRunner, fly_plan, px4_links
     from sitl.vehicle.simulator import Simulator
 
+    _warm_up(Simulator(config))
     sim = Simulator(config, camera)
     system_id = 1 + args.instance
     try:
