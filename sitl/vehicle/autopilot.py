@@ -251,9 +251,9 @@ class Autopilot:
             self._flying_mode = None
         self._was_armed = c.armed
 
-        self.target = None
+        previous, self.target = self.target, None
         if c.armed:
-            self.target = self._attitude_target(c.mode, time_s, estimate, dt_s)
+            self.target = self._attitude_target(c.mode, time_s, estimate, dt_s, previous)
         if self.target is None:
             command = np.zeros(4)
         else:
@@ -300,12 +300,19 @@ class Autopilot:
         self._flying_mode = mode
 
     def _attitude_target(
-        self, mode: FlightMode, time_s: float, estimate: VehicleState, dt_s: float
+        self,
+        mode: FlightMode,
+        time_s: float,
+        estimate: VehicleState,
+        dt_s: float,
+        previous: AttitudeTarget | None,
     ) -> AttitudeTarget | None:
         if mode is FlightMode.OFFBOARD:
             sp = self.offboard
             if sp is None or time_s - sp.time_s > OFFBOARD_TIMEOUT_S:
-                return None if self.land_detector.landed else self.target
+                # A stream gone quiet keeps the last target until the COM_OF_LOSS_T
+                # failsafe changes the mode (PX4 keeps its last offboard setpoint).
+                return None if self.land_detector.landed else previous
             if sp.attitude is not None:
                 return sp.attitude
             if sp.rates is not None:
