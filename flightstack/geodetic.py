@@ -42,6 +42,28 @@ DEFAULT_HOME = Home(lat_deg=9.6, lon_deg=41.85, alt_m=1200.0)
 DEFAULT_FIELD_NED_GA = np.array([0.36123, 0.01108, 0.03562])
 
 
+DEFAULT_FIELD_EPOCH_YEAR = 2026.0
+NT_PER_GAUSS = 1.0e5
+
+
+def earth_field_ned_ga(
+    home: Home = DEFAULT_HOME, decimal_year: float = DEFAULT_FIELD_EPOCH_YEAR
+) -> np.ndarray:
+    """Earth magnetic field in NED (Gauss) at ``home``: the World Magnetic Model (pygeomag),
+    what the vehicle's magnetometer measures and the estimators' heading reference."""
+    from pygeomag import GeoMag  # its coefficient tables load slowly: only when needed
+
+    year = require_finite("decimal_year", decimal_year)
+    result = GeoMag().calculate(
+        glat=home.lat_deg,
+        glon=home.lon_deg,
+        alt=home.alt_m / 1000.0,  # km
+        time=year,
+        allow_date_outside_lifespan=True,
+    )
+    return np.array([result.x, result.y, result.z]) / NT_PER_GAUSS
+
+
 _WGS84_A_M = 6378137.0
 _WGS84_F = 1.0 / 298.257223563
 _WGS84_E2 = _WGS84_F * (2.0 - _WGS84_F)

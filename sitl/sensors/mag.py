@@ -17,38 +17,17 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from pygeomag import GeoMag
 
 from flightstack.checks import (
-    require_finite,
     require_non_negative,
     require_positive,
     require_vector3,
 )
 from flightstack.frames import rotate_world_to_body
-from flightstack.geodetic import DEFAULT_HOME, Home
+from flightstack.geodetic import DEFAULT_HOME, Home, earth_field_ned_ga
 from flightstack.measurements import MagSample
 from flightstack.state import VehicleState
 from sitl.sensors.sample_clock import SampleClock
-
-NT_PER_GAUSS = 1.0e5
-
-DEFAULT_FIELD_EPOCH_YEAR = 2026.0
-
-
-def earth_field_ned_ga(
-    home: Home = DEFAULT_HOME, decimal_year: float = DEFAULT_FIELD_EPOCH_YEAR
-) -> np.ndarray:
-    """Earth magnetic field in NED (Gauss) at ``home``: the World Magnetic Model (pygeomag)."""
-    year = require_finite("decimal_year", decimal_year)
-    result = GeoMag().calculate(
-        glat=home.lat_deg,
-        glon=home.lon_deg,
-        alt=home.alt_m / 1000.0,  # km
-        time=year,
-        allow_date_outside_lifespan=True,
-    )
-    return np.array([result.x, result.y, result.z]) / NT_PER_GAUSS
 
 
 @dataclass(frozen=True)

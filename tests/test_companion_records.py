@@ -1,0 +1,92 @@
+"""The companion's flight records: the CSV round trip, the tlog, and the report's metrics."""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import pytest
+
+from flightstack import metrics
+from flightstack.companion.loop import ControlOutput
+from flightstack.companion.records import FlightCsv, TlogRecorder, read_flight_csv
+from flightstack.companion.report import timing_metrics, tracking_metrics, write_figures
+from flightstack.controllers import AttitudeTarget
+from flightstack.frames import quat_from_euler
+from flightstack.reference import Setpoint
+from flightstack.state import VehicleState
+
+
+def output(t: float, ref_n: float, est_n: float) -> ControlOutput:
+    estimate = VehicleState(np.array([est_n, 0.0, -5.0]))
+    target = AttitudeTarget(quat_from_euler(0.0, 0.02, 0.0), 14.7)
+    diagnostics = {"k_pos": np.array([5.0, 5.5, 6.0]), "s_pos": np.zeros(3)}
+    return ControlOutput(t, t, Setpoint(np.array([ref_n, 0.0, -5.0])), estimate, target, 0.45,
+                         diagnostics)  # fmt: skip
+
+
+def flight(path, with_truth: bool) -> FlightCsv:
+    log = FlightCsv(path)
+    for k in range(300):
+        t = 10.0 + 0.01 * k
+        phase = "settle" if k < 100 else "pattern"
+        truth = (t, VehicleState(np.array([0.1 * math.sin(k), 0.0, -5.0]))) if with_truth else None
+        log.write(output(t, 0.0, 0.05), phase, truth, 0.002, 0.003 if k != 250 else 0.02)
+    log.close()
+    return log
+
+
+def test_the_csv_reads_back_what_was_written(tmp_path):
+    log = flight(tmp_path / "flight.csv", with_truth=True)
+    columns = read_flight_csv(tmp_path / "flight.csv")
+    memory = log.columns()
+    assert set(columns) == set(memory)
+    for name, values in memory.items():
+        if name == "phase":
+            assert list(columns[name]) == list(values)
+        else:
+            assert columns[name] == pytest.approx(values, abs=1e-6, nan_ok=True)
+    assert columns["diag_k_pos_2"][0] == pytest.approx(6.0)
+
+
+def test_metrics_use_the_shared_definitions_over_the_scored_pattern(tmp_path):
+    columns = flight(tmp_path / "flight.csv", with_truth=True).columns()
+    figures = tracking_metrics(columns, score_after_s=0.5)
+    window = (columns["phase"] == "pattern") & (columns["time_s"] >= 11.0 + 0.5)
+    truth = np.column_stack([columns[f"truth_{a}"] for a in "ned"])[window]
+    ref = np.column_stack([columns[f"ref_{a}"] for a in "ned"])[window]
+    assert figures["metrics_against"] == "truth"
+    assert figures["scored_samples"] == int(window.sum())
+    assert figures["pos_rmse_m"] == pytest.approx(metrics.rmse(truth - ref), abs=1e-4)
+    # Flown level, asked for 0.02 rad of pitch.
+    assert figures["att_rmse_deg"] == pytest.approx(math.degrees(0.02), abs=1e-3)
+    timing = timing_metrics(columns, rate_hz=100.0)
+    assert timing["deadline_misses"] == 1 and timing["max_setpoint_gap_ms"] == pytest.approx(10)
+
+
+def test_without_truth_the_metrics_say_they_are_against_the_estimate(tmp_path):
+    columns = flight(None, with_truth=False).columns()
+    figures = tracking_metrics(columns, score_after_s=0.0)
+    assert str(figures["metrics_against"]).startswith("estimate")
+    assert figures["pos_rmse_m"] == pytest.approx(0.05, abs=1e-6)
+
+
+def test_figures_are_written(tmp_path):
+    columns = flight(tmp_path / "flight.csv", with_truth=True).columns()
+    files = write_figures(columns, tmp_path / "figs", "test flight")
+    names = {f.name for f in files}
+    assert {"position.png", "path.png", "attitude_error.png", "gains.png", "timing.png"} <= names
+    assert all(os.path.getsize(f) > 1000 for f in files)
+
+
+def test_tlog_records_are_stamped_on_the_vehicle_clock(tmp_path):
+    now = {"t": 5.0}
+    tlog = TlogRecorder(tmp_path / "flight.tlog", lambda: now["t"])
+    tlog.write(b"\xfd" + bytes(11), True)
+    now["t"] = 5.25
+    tlog.write(b"\xfd" + bytes(11), False)
+    tlog.close()
+    data = (tmp_path / "flight.tlog").read_bytes()
+    first, second = int.from_bytes(data[:8], "big"), int.from_bytes(data[20:28], "big")
+    assert second - first == 250_000

@@ -1,0 +1,199 @@
+"""The companion computer's speed and loop timing.
+
+    python tools/bench_companion.py [--steps N] [--speedup 10] [--rate 100] [--trajectory hover]
+                                    [--instance 45] [--skip-flight]
+
+1. Control step: what the companion does per setpoint (feed the EKF the IMU samples since the
+   last tick, the reference, the ASMC position loop, encoding SET_ATTITUDE_TARGET), timed on
+   sensor readings recorded from an in-process flight at 100 Hz. Target: median <= 200 µs.
+2. A real flight: ``sitl --speedup K`` (its .tlog on) and ``flightstack fly --rate R`` over
+   UDP. From the companion's side: the share of setpoints sent within one period of their
+   estimate (target >= 99.9 %) and the longest gap between setpoints in vehicle ms (target
+   <= 250); from the vehicle's side: the longest gap between setpoints as received, in
+   simulation ms (its tlog is stamped in simulation time).
+
+The last line is one JSON object; its keys carry their units.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from flightstack.airframe import load_airframe
+from flightstack.companion.link import VehicleLink
+from flightstack.companion.loop import ControlLoop
+from flightstack.controllers.catalog import build_controller
+from flightstack.estimation import Ekf
+from flightstack.measurements import SensorReadings
+from flightstack.reference import Helix
+from sitl import dynamics
+from sitl.plant import Plant
+from sitl.sensors import GpsNoise, SensorSuite
+
+HELIX = Helix((-3.0, 0.0, -5.0), 3.0, 20.0, 0.2, 0.0)
+
+
+class _NullTransport:
+    def send(self, data: bytes) -> None:
+        pass
+
+    def receive(self, timeout_s: float) -> list[bytes]:
+        return []
+
+    def close(self) -> None:
+        pass
+
+
+def record(seconds: float, seed: int = 0) -> list[SensorReadings]:
+    """Sensor readings at the IMU rate (250 Hz) along the helix, flown with the true state."""
+    frame = load_airframe("iris")
+    plant = Plant(frame, state=dynamics.hover_state(frame, tuple(HELIX(0.0).pos_ned_m)))
+    sensors = SensorSuite(np.random.default_rng(seed), gps_noise=GpsNoise.rtk())
+    controller = build_controller("asmc", frame)
+    out = []
+    command = np.full(4, frame.hover_rotor_speed_radps)
+    for k in range(int(seconds / 0.001)):
+        r = sensors.sample(plant.time_s, plant.state, plant.specific_force_frd_mps2)
+        if k % 4 == 0:
+            command = controller.update(plant.state, HELIX(plant.time_s), 0.004)
+            out.append(r)
+        elif r.gps is not None or r.mag is not None or r.baro is not None:
+            out.append(SensorReadings(None, r.gps, r.baro, r.mag))
+        plant.step(command)
+    return out
+
+
+def time_control_step(seconds: float) -> dict[str, float]:
+    frame = load_airframe("iris")
+    readings = record(seconds)
+    loop = ControlLoop(build_controller("asmc", frame), Ekf(), frame, rate_hz=100.0)
+    link = VehicleLink(_NullTransport())
+    link.target_system = 1
+    timings = []
+    started = time.perf_counter()
+    for r in readings:
+        loop.feed(r)
+        tick = loop.due()
+        if tick is None:
+            continue
+        assert loop.time_s is not None
+        out = loop.step(tick, HELIX(loop.time_s))
+        q = out.target.q_frd_to_ned
+        w = out.target.body_rate_frd_radps
+        link.send_attitude_target(
+            int(out.time_s * 1e3), (q[0], q[1], q[2], q[3]), out.thrust_normalised,
+            (w[0], w[1], w[2]),
+        )  # fmt: skip
+        now = time.perf_counter()
+        timings.append(now - started)
+        started = now
+    us = np.array(timings[len(timings) // 10 :]) * 1e6  # without the warm-up
+    return {
+        "control_step_us_median": round(float(np.median(us)), 1),
+        "control_step_us_p99": round(float(np.percentile(us, 99)), 1),
+        "control_steps": int(us.size),
+    }
+
+
+def vehicle_side_gaps_ms(tlog: Path) -> float:
+    """Longest gap between SET_ATTITUDE_TARGETs the vehicle received, in simulation ms,
+    within the companion's stream (gaps over 1 s separate the streams of a run)."""
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(tlog))
+    stamps = []
+    while (m := log.recv_match(type="SET_ATTITUDE_TARGET")) is not None:
+        stamps.append(m._timestamp)
+    gaps = np.diff(np.array(stamps)) * 1e3
+    inside = gaps[gaps < 1000.0]
+    return round(float(inside.max()), 1) if inside.size else float("nan")
+
+
+def fly(
+    speedup: float, rate: float, trajectory: str, instance: int, priority: int
+) -> dict[str, float]:
+    with tempfile.TemporaryDirectory() as tmp:
+        vehicle_log = Path(tmp) / "vehicle"
+        vehicle = subprocess.Popen(
+            [sys.executable, "-m", "sitl", "--instance", str(instance), "--speedup", str(speedup),
+             "--log", str(vehicle_log)],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )  # fmt: skip
+        try:
+            run = subprocess.run(
+                [sys.executable, "-m", "flightstack", "fly", "--connect",
+                 f"udpin://0.0.0.0:{14540 + instance}", "--trajectory", trajectory, "--rate",
+                 str(rate), "--realtime-priority", str(priority), "--json"],
+                capture_output=True, text=True, timeout=600,
+            )  # fmt: skip
+        finally:
+            vehicle.terminate()
+            vehicle.wait(timeout=10)
+        if run.returncode != 0:
+            raise SystemExit(f"bench flight failed: {run.stderr.strip().splitlines()[-1:]}")
+        summary = json.loads(run.stdout.strip().splitlines()[-1])
+        return {
+            "speedup": speedup,
+            "realtime_priority": priority,
+            "rate_hz": rate,
+            "setpoints": summary["setpoints_sent"],
+            "within_one_period_pct": summary["within_one_period_pct"],
+            "max_setpoint_gap_ms": summary["max_setpoint_gap_ms"],
+            "period_ms_mean": summary["period_ms_mean"],
+            "deadline_misses": summary["deadline_misses"],
+            "estimate_age_ms_p50": summary["estimate_age_ms_p50"],
+            "estimate_age_ms_p99": summary["estimate_age_ms_p99"],
+            "vehicle_max_setpoint_gap_ms": vehicle_side_gaps_ms(vehicle_log / "onboard.tlog"),
+            "pos_rmse_m": summary["pos_rmse_m"],
+        }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=20.0, help="recorded flight to time")
+    parser.add_argument("--speedup", type=float, default=10.0)
+    parser.add_argument("--rate", type=float, default=100.0)
+    parser.add_argument("--trajectory", default="hover")
+    parser.add_argument("--instance", type=int, default=45, help="sitl instance (40-49)")
+    parser.add_argument("--skip-flight", action="store_true", help="only the control step")
+    parser.add_argument(
+        "--realtime-priority", type=int, default=0, help="the companion's SCHED_FIFO priority"
+    )
+    args = parser.parse_args(argv)
+    figures: dict[str, float | str] = dict(time_control_step(args.seconds))
+    print(
+        f"control step (EKF since the last tick + reference + ASMC position loop + "
+        f"SET_ATTITUDE_TARGET): median {figures['control_step_us_median']} µs, "
+        f"p99 {figures['control_step_us_p99']} µs (target median <= 200 µs)"
+    )
+    if not args.skip_flight:
+        flight = fly(
+            args.speedup, args.rate, args.trajectory, args.instance, args.realtime_priority
+        )
+        figures.update(flight)
+        print(
+            f"flight ({args.trajectory}) at --speedup {args.speedup:g}, {args.rate:g} Hz, "
+            f"SCHED_FIFO priority {args.realtime_priority}: "
+            f"{flight['setpoints']} setpoints, {flight['within_one_period_pct']} % within one "
+            f"period of their estimate (target >= 99.9 %), longest gap "
+            f"{flight['max_setpoint_gap_ms']} vehicle ms (target <= 250; as the vehicle "
+            f"received them: {flight['vehicle_max_setpoint_gap_ms']} ms), mean period "
+            f"{flight['period_ms_mean']} ms, {flight['deadline_misses']} deadline misses"
+        )
+    print(json.dumps(figures))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
