@@ -477,3 +477,83 @@ def test_ekf_heading_from_magnetometer(mag_mode):
     heading_err = (quat_to_dcm(truth.q_frd_to_ned) @ err_body)[2]  # about world down
     assert abs(math.degrees(heading_err)) < 0.2, heading_err
     assert np.degrees(np.linalg.norm(err_body)) < 1.0, err_body
+
+
+def test_compiled_imu_prediction_matches_the_step_by_step_reference():
+    from flightstack.estimation import ekf as ekf_module
+
+    rng = np.random.default_rng(2)
+    for dt_total in (0.004, 0.013, 0.05):  # one step, and gaps split into several
+        pos, vel = rng.normal(size=3), rng.normal(size=3)
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        a_mat = rng.normal(size=(16, 16))
+        P = a_mat @ a_mat.T
+        gyro, accel, prev_g, prev_a = (rng.normal(size=3) for _ in range(4))
+        bg, ba = rng.normal(0, 0.01, 3), rng.normal(0, 0.1, 3)
+        q_rate, offsets, taus = (
+            rng.uniform(0, 1e-3, 16),
+            rng.normal(size=(3, 3)),
+            np.array([0.25, 0.0, 0.5]),
+        )
+        # Reference: the NumPy of the loop, calling the (already tested) _propagate.
+        r_pos, r_vel, r_q, r_P = pos.copy(), vel.copy(), q.copy(), P.copy()
+        w = 0.5 * (gyro + prev_g) - bg
+        a = 0.5 * (accel + prev_a) - ba
+        steps = max(1, math.ceil(dt_total / ekf_module._MAX_PREDICT_STEP_S))
+        for _ in range(steps):
+            r_q = ekf_module._propagate(
+                r_pos, r_vel, r_q, r_P, np.eye(16), w, a, dt_total / steps, q_rate
+            )
+        r_off = offsets * np.array(
+            [[math.exp(-dt_total / 0.25)], [0.0], [math.exp(-dt_total / 0.5)]]
+        )
+        q_new = ekf_module._imu_predict(
+            pos, vel, q, P, np.eye(16), gyro, accel, prev_g, prev_a, bg, ba, dt_total, q_rate,
+            offsets, taus,
+        )  # fmt: skip
+        for got, want in ((pos, r_pos), (vel, r_vel), (q_new, r_q), (P, r_P), (offsets, r_off)):
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
+def test_compiled_gated_correction_matches_the_numpy_formulas():
+    from flightstack.estimation import ekf as ekf_module
+    from flightstack.frames import quat_multiply
+
+    rng = np.random.default_rng(4)
+    for m in (1, 3, 6):
+        a_mat = rng.normal(size=(16, 16))
+        P = a_mat @ a_mat.T * 0.01 + np.eye(16) * 0.01
+        H = rng.normal(size=(m, 16))
+        R = np.diag(rng.uniform(0.01, 0.1, m))
+        innov = rng.normal(0, 0.05, m)
+        pos, vel, bg, ba = (rng.normal(size=3) for _ in range(4))
+        q = np.array([1.0, 0.0, 0.0, 0.0])
+        PHt = P @ H.T
+        S = H @ PHt + R
+        test_ref = innov**2 / np.diag(S)
+        P_ref = P.copy()
+        dx = ekf_module._joseph_update(P_ref, PHt, S, innov, H, R)
+        q_ref = quat_multiply(q, ekf_module._quat_exp(dx[6:9]))
+        q_ref /= np.linalg.norm(q_ref)
+        expected = (pos + dx[:3], vel + dx[3:6], bg + dx[9:12], ba + dx[12:15])
+        test = np.empty(m)
+        ok, q_new, d_baro = ekf_module._gated_correct(
+            P, H, R, innov, 25.0, test, pos, vel, q, bg, ba
+        )
+        assert ok == bool(np.all(test_ref <= 25.0))
+        np.testing.assert_allclose(test, test_ref, rtol=1e-12)
+        if ok:
+            np.testing.assert_allclose(P, P_ref, rtol=1e-10, atol=1e-14)
+            np.testing.assert_allclose(q_new, q_ref, atol=1e-14)
+            assert d_baro == pytest.approx(dx[15], rel=1e-12)
+            for got, want in zip((pos, vel, bg, ba), expected, strict=True):
+                np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14)
+    # An innovation far outside the gate changes nothing.
+    P0 = np.eye(16)
+    before = P0.copy()
+    ok, _, _ = ekf_module._gated_correct(
+        P0, np.eye(1, 16), np.eye(1), np.array([100.0]), 25.0, np.empty(1), np.zeros(3),
+        np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3), np.zeros(3),
+    )  # fmt: skip
+    assert not ok and np.array_equal(P0, before)

@@ -140,3 +140,40 @@ def test_random_datagrams_never_stop_the_vehicle(setup):
     run(sim, server, 0.02)
     pongs = [m for m in gcs.messages() if m.get_type() == "PING"]
     assert pongs and pongs[0].seq == 7 and pongs[0].target_system == 245
+
+
+def test_link_frames_are_byte_identical_to_pymavlink():
+    from sitl.mavlink import telemetry
+    from sitl.mavlink.link import frame_v2
+
+    class Sink:
+        def write(self, data: bytes) -> None:
+            pass
+
+    sim = Simulator(SimulatorConfig())
+    for _ in range(300):  # EKF initialised, GPS fix, every stream has something to say
+        sim.cycle()
+    snapshot = sim.snapshot()
+    rng = np.random.default_rng(5)
+    boot_ms, values = int(rng.integers(0, 2**32)), rng.normal(size=6)
+    extra = [
+        lambda: telemetry.statustext(6, "Takeoff detected"),
+        lambda: mavlink2.MAVLink_mission_item_reached_message(0),  # trailing zeros trimmed
+        lambda: mavlink2.MAVLink_command_ack_message(400, 0, 0, 0, 255, 190),
+        lambda: mavlink2.MAVLink_param_value_message(b"MPC_XY_P", 0.95, 9, 120, 7),
+        lambda: mavlink2.MAVLink_attitude_message(boot_ms, *values),
+    ]
+    builders = [lambda b=b: b(snapshot) for b in telemetry.BUILDERS.values()] + extra
+    for seq in (0, 1, 254, 255):
+        mav = mavlink2.MAVLink(Sink(), 3, 1)
+        mav.seq = seq
+        for build in builders:
+            ours, theirs = build(), build()
+            if ours is None:
+                continue
+            assert frame_v2(ours, mav) == theirs.pack(mav), type(ours).__name__
+            assert ours.get_msgbuf() == theirs.get_msgbuf() and ours._crc == theirs._crc
+    link = Link("gcs", LoopbackTransport.pair()[0], 1)
+    link.mav.seq = 255
+    link.send(telemetry.statustext(6, "x"))
+    assert link.mav.seq == 0 and link.stats.sent == 1

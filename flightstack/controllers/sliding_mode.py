@@ -60,6 +60,7 @@ from flightstack.airframe import Airframe
 from flightstack.allocation import Allocator
 from flightstack.checks import all_finite
 from flightstack.controllers import AttitudeTarget, Cascade, Wrench
+from flightstack.controllers import kernels as kn
 from flightstack.controllers.fuzzy import FuzzySystem
 from flightstack.controllers.geometry import (
     GRAVITY_NED,
@@ -85,6 +86,14 @@ def _check(name: str, values: object, minimum: float = 0.0, strict: bool = True)
         if not ok:
             relation = ">" if strict else ">="
             raise ValueError(f"{label} must be finite and {relation} {minimum:g}, got {v!r}")
+
+
+def _arrays(*values: object) -> bool:
+    """True when every value is a NumPy array (what the compiled loop updates take)."""
+    for v in values:
+        if type(v) is not np.ndarray:
+            return False
+    return True
 
 
 def _check_len(name: str, values: object, n: int) -> None:
@@ -230,13 +239,27 @@ class SurfaceChannels:
         self.gains = gains
         self.law = law
         self._rate = np.asarray(gains.disturbance_rate, dtype=float)
+        tables = _kernel_tables(gains, law)
+        #: The loops update through ``flightstack.controllers.kernels`` (same numbers, one
+        #: compiled call) when the law is a known one; False forces this reference code.
+        self.compiled = tables is not None
+        fallback = _kernel_tables(gains, FixedGain(_ONES))
+        assert fallback is not None
+        self._tables: tuple[object, ...] = tables if tables is not None else fallback
         self.reset()
 
     def reset(self) -> None:
-        self.s = np.zeros(3)
-        self.s_dot = np.zeros(3)
-        self.d_hat = np.zeros(3)
-        self.law_state = self.law.initial_state()
+        # One (4, 3) block, rows S, Ṡ, d̂, k (kernels' ``surf``); the attributes are views.
+        self._state = np.zeros((4, 3))
+        self.s = self._state[kn.ROW_S]
+        self.s_dot = self._state[kn.ROW_SDOT]
+        self.d_hat = self._state[kn.ROW_DHAT]
+        initial = self.law.initial_state()
+        if self.compiled:
+            self._state[kn.ROW_K] = initial[0]
+            self.law_state = self._state[kn.ROW_K :]
+        else:
+            self.law_state = initial
         self._primed = False
         self._pending: tuple[np.ndarray, ...] | None = None
 
@@ -262,9 +285,25 @@ class SurfaceChannels:
 
     def commit(self) -> None:
         if self._pending is not None:
-            self.s, self.s_dot, self.law_state, self.d_hat = self._pending
+            s, s_dot, law_state, d_hat = self._pending
+            self.s[:] = s
+            self.s_dot[:] = s_dot
+            self.d_hat[:] = d_hat
+            if self.law_state.shape == law_state.shape:
+                self.law_state[...] = law_state
+            else:
+                self.law_state = law_state
             self._primed = True
             self._pending = None
+
+    def kernel_args(self) -> tuple[object, ...]:
+        """(primed, state, law, scal, fuzzy tables...) as the kernels take them."""
+        return (self._primed, self._state, *self._tables)
+
+    def committed(self) -> None:
+        """A kernel committed ``_state`` in place."""
+        self._primed = True
+        self._pending = None
 
     def diagnostics(self, suffix: str) -> dict[str, np.ndarray]:
         return {
@@ -272,6 +311,43 @@ class SurfaceChannels:
             f"k_{suffix}": self.gain,
             f"d_hat_{suffix}": self.d_hat.copy(),
         }
+
+
+_ONES = (1.0, 1.0, 1.0)
+_NO_FUZZY = FuzzySystem()
+
+
+def _kernel_tables(gains: SurfaceGains, law: object) -> tuple[object, ...] | None:
+    """(law, scal, fuzzy tables...) of ``flightstack.controllers.kernels``; None for a law
+    the kernels do not know."""
+    rows = np.zeros((9, 3))
+    scal = np.zeros(kn.N_SCAL)
+    rows[kn.ROW_SLOPE] = gains.slope
+    rows[kn.ROW_GAMMA] = gains.disturbance_rate
+    scal[kn.SC_FILTER] = gains.sdot_filter_s
+    scal[kn.SC_DMAX] = gains.disturbance_max
+    fuzzy = _NO_FUZZY
+    if type(law) is FuzzyAdaptiveGain:
+        scal[kn.SC_LAW] = kn.LAW_FUZZY
+        names = ("k0", "k_min", "k_max", "rate", "leak_per_s", "s_scale", "sdot_scale")
+        for row, name in enumerate(names, start=kn.ROW_K0):
+            rows[row] = getattr(law, name)
+        fuzzy = law.fuzzy
+        if not isinstance(fuzzy, FuzzySystem):
+            return None
+        scal[kn.SC_FMAX] = fuzzy.f_max
+    elif type(law) is FixedGain:
+        if law.boundary_layer is None:
+            scal[kn.SC_LAW] = kn.LAW_SIGN
+        else:
+            scal[kn.SC_LAW] = kn.LAW_SAT
+            rows[kn.ROW_LAYER] = law.boundary_layer
+    else:
+        return None
+    return (
+        rows, scal, fuzzy.centres, fuzzy._cell_label, fuzzy._out_mf, fuzzy._w_num,
+        fuzzy._w_den, fuzzy._inv_two_var,
+    )  # fmt: skip
 
 
 # --- gains -----------------------------------------------------------------------------------
@@ -373,6 +449,11 @@ class SlidingModePosition:
         self.weight_n = airframe.weight_n
         self.gains = gains
         self.surface = SurfaceChannels(gains.position, gains.switching_pos)
+        scal = self.surface.kernel_args()[3]
+        assert isinstance(scal, np.ndarray)
+        scal[kn.SC_MASS] = self.mass_kg
+        scal[kn.SC_VMAX] = gains.max_approach_speed_mps
+        scal[kn.SC_TILT] = gains.max_tilt_rad
         self.reset()
 
     def reset(self) -> None:
@@ -385,6 +466,34 @@ class SlidingModePosition:
         return self.surface.diagnostics("pos")
 
     def update(self, estimate: VehicleState, setpoint: Setpoint, dt_s: float) -> AttitudeTarget:
+        surface = self.surface
+        sp = setpoint
+        if surface.compiled and _arrays(
+            estimate.pos_ned_m, estimate.vel_ned_mps, estimate.q_frd_to_ned, sp.pos_ned_m,
+            sp.vel_ned_mps, sp.acc_ned_mps2, sp.jerk_ned_mps3,
+        ):  # fmt: skip
+            q_d, rate_ff = np.empty(4), np.empty(3)
+            primed, state, law, scal, *fuzzy = surface.kernel_args()
+            try:
+                thrust = kn.position_step(  # type: ignore[call-arg]  # numba's stub
+                    estimate.pos_ned_m, estimate.vel_ned_mps, estimate.q_frd_to_ned,
+                    setpoint.pos_ned_m, setpoint.vel_ned_mps, setpoint.acc_ned_mps2,
+                    setpoint.jerk_ned_mps3, setpoint.yaw_rad, setpoint.yaw_rate_radps, dt_s,
+                    primed, self._saturated, state, law, scal, self.drag_nspm, *fuzzy, q_d,
+                    rate_ff,
+                )  # fmt: skip
+            except TypeError:  # arrays numba cannot take (e.g. object dtype): the reference
+                return self._update_reference(estimate, setpoint, dt_s)
+            if math.isfinite(thrust):
+                surface.committed()
+                self._last = AttitudeTarget(q_d, thrust, rate_ff)
+            return self._last
+        return self._update_reference(estimate, setpoint, dt_s)
+
+    def _update_reference(
+        self, estimate: VehicleState, setpoint: Setpoint, dt_s: float
+    ) -> AttitudeTarget:
+        """The loop in NumPy, as ``kernels.position_step`` compiles it."""
         q = estimate.q_frd_to_ned
         inputs_ok = all_finite(
             estimate.pos_ned_m, estimate.vel_ned_mps, q, setpoint.pos_ned_m,
@@ -458,6 +567,31 @@ class SlidingModeAttitude:
         return self.surface.diagnostics("att")
 
     def update(self, estimate: VehicleState, target: AttitudeTarget, dt_s: float) -> Wrench:
+        surface = self.surface
+        if surface.compiled and _arrays(
+            estimate.q_frd_to_ned, estimate.omega_frd_radps, target.q_frd_to_ned,
+            target.body_rate_frd_radps,
+        ):  # fmt: skip
+            torque = np.empty(3)
+            primed, state, law, scal, *fuzzy = surface.kernel_args()
+            try:
+                ok = kn.attitude_step(  # type: ignore[call-arg]  # numba's stub
+                    estimate.q_frd_to_ned, estimate.omega_frd_radps, target.q_frd_to_ned,
+                    target.thrust_n, target.body_rate_frd_radps, dt_s, primed, state, law,
+                    scal, self.inertia, self.rot_drag, *fuzzy, torque,
+                )  # fmt: skip
+            except TypeError:  # arrays numba cannot take (e.g. object dtype): the reference
+                return self._update_reference(estimate, target, dt_s)
+            if ok:
+                surface.committed()
+                self._last = Wrench(float(target.thrust_n), torque)
+            return self._last
+        return self._update_reference(estimate, target, dt_s)
+
+    def _update_reference(
+        self, estimate: VehicleState, target: AttitudeTarget, dt_s: float
+    ) -> Wrench:
+        """The loop in NumPy, as ``kernels.attitude_step`` compiles it."""
         w = estimate.omega_frd_radps
         inputs_ok = all_finite(
             estimate.q_frd_to_ned, w, target.q_frd_to_ned, target.thrust_n,

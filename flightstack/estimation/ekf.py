@@ -123,6 +123,65 @@ def _joseph_update(P, PHt, S, innov, H, R):  # type: ignore[no-untyped-def]
     return dx
 
 
+@njit(cache=True)
+def _imu_predict(pos, vel, q, P, F, gyro, accel, prev_gyro, prev_accel, bg, ba, dt_total,
+                 q_rate, offsets, taus):  # type: ignore[no-untyped-def]  # fmt: skip
+    """``Ekf._imu``'s prediction, in one call: the trapezoidal average of two point samples
+    over the interval between them, ``_propagate`` in steps of at most _MAX_PREDICT_STEP_S,
+    and the output predictor's offsets (rows pos, vel, att) decayed by ``exp(-dt / tau)``.
+    Returns the new attitude."""
+    w = np.empty(3)
+    a = np.empty(3)
+    for k in range(3):
+        w[k] = 0.5 * (gyro[k] + prev_gyro[k]) - bg[k]
+        a[k] = 0.5 * (accel[k] + prev_accel[k]) - ba[k]
+    steps = max(1, math.ceil(dt_total / _MAX_PREDICT_STEP_S))
+    dt = dt_total / steps
+    for _ in range(steps):
+        q = _propagate(pos, vel, q, P, F, w, a, dt, q_rate)
+    for row in range(3):
+        tau = taus[row]
+        decay = 0.0 if tau <= 0.0 else math.exp(-dt_total / tau)
+        for k in range(3):
+            offsets[row, k] *= decay
+    return q
+
+
+@njit(cache=True)
+def _gated_correct(P, H, R, innov, gate2, test, pos, vel, q, bg, ba):  # type: ignore[no-untyped-def]
+    """``Ekf._correct``: the innovation test per component into ``test``; if every one is
+    within the gate, the Joseph-form update (``_joseph_update``) and the error injection
+    into the nominal state (Solà 7.3.3) in place on ``P``, ``pos``, ``vel``, ``bg``, ``ba``.
+    Returns (accepted, new attitude, baro-offset correction)."""
+    PHt = P @ np.ascontiguousarray(H.T)
+    S = H @ PHt + R
+    ok = True
+    for i in range(S.shape[0]):
+        test[i] = innov[i] ** 2 / S[i, i]
+        if not test[i] <= gate2:
+            ok = False
+    if not ok:
+        return False, q, 0.0
+    dx = _joseph_update(P, PHt, S, innov, H, R)
+    for k in range(3):
+        pos[k] += dx[k]
+        vel[k] += dx[3 + k]
+    q_new = quat_multiply(q, _quat_exp(dx[6:9]))
+    q_new /= math.sqrt(q_new[0] ** 2 + q_new[1] ** 2 + q_new[2] ** 2 + q_new[3] ** 2)
+    for k in range(3):
+        bg[k] += dx[9 + k]
+        ba[k] += dx[12 + k]
+    return True, q_new, dx[15]
+
+
+@njit(cache=True)
+def _output(pos, vel, q, offsets):  # type: ignore[no-untyped-def]
+    """The output predictor's state: filter state plus the offsets (rows pos, vel, att)."""
+    q_out = quat_multiply(_quat_exp(offsets[2]), q)
+    q_out /= math.sqrt(q_out[0] ** 2 + q_out[1] ** 2 + q_out[2] ** 2 + q_out[3] ** 2)
+    return pos + offsets[0], vel + offsets[1], q_out
+
+
 def _quat_log(q: np.ndarray) -> np.ndarray:
     """Rotation vector of the unit quaternion ``q`` (shortest way), inverse of ``_quat_exp``."""
     w, v = float(q[0]), q[1:]
@@ -132,10 +191,6 @@ def _quat_log(q: np.ndarray) -> np.ndarray:
     if s < 1e-12:
         return 2.0 * v
     return (2.0 * math.atan2(s, w) / s) * v
-
-
-def _decay(tau_s: float, dt_s: float) -> float:
-    return 0.0 if tau_s <= 0.0 else math.exp(-dt_s / tau_s)
 
 
 def _wrap_pi(a: float) -> float:
@@ -269,6 +324,7 @@ class Ekf:
         self._F = np.eye(N_ERR)
         self._q_rate = np.zeros(N_ERR)  # process noise per second, from params
         self._q_rate_params: EkfParams | None = None
+        self._taus = np.zeros(3)  # output_tau_* of those params
         self._last_gyro: np.ndarray | None = None
         self._last_accel: np.ndarray | None = None
         self._clear_output()
@@ -322,9 +378,10 @@ class Ekf:
 
     def _clear_output(self) -> None:
         """Output predictor and body-rate output back to the filter state."""
-        self._off_pos = np.zeros(3)
-        self._off_vel = np.zeros(3)
-        self._off_att = np.zeros(3)  # world-frame rotation vector: q_out = Exp(off) ⊗ q
+        self._offsets = np.zeros((3, 3))  # rows pos, vel, att (``_imu_predict`` decays them)
+        self._off_pos = self._offsets[0]
+        self._off_vel = self._offsets[1]
+        self._off_att = self._offsets[2]  # world-frame rotation vector: q_out = Exp(off) ⊗ q
         self._gyro_sum = np.zeros(3)
         self._gyro_count = 0
         self._rate_out: np.ndarray | None = None
@@ -368,13 +425,8 @@ class Ekf:
         """The output: filter state plus the decaying correction offsets (module docstring)."""
         if not self.initialised:
             return self._raw.state
-        q = quat_multiply(_quat_exp(self._off_att), self.q_frd_to_ned)
-        return VehicleState(
-            self.pos_ned_m + self._off_pos,
-            self.vel_ned_mps + self._off_vel,
-            q / math.sqrt(float(q @ q)),
-            self._body_rates(),
-        )
+        pos, vel, q = _output(self.pos_ned_m, self.vel_ned_mps, self.q_frd_to_ned, self._offsets)
+        return VehicleState(pos, vel, q, self._body_rates())
 
     @property
     def filter_state(self) -> VehicleState:
@@ -450,7 +502,7 @@ class Ekf:
         self._off_vel += vel - self.vel_ned_mps
         if not np.array_equal(q, self.q_frd_to_ned):
             q_out = quat_multiply(_quat_exp(self._off_att), q)
-            self._off_att = _quat_log(quat_multiply(q_out, quat_conjugate(self.q_frd_to_ned)))
+            self._off_att[:] = _quat_log(quat_multiply(q_out, quat_conjugate(self.q_frd_to_ned)))
 
     def _accept(self, name: str, time_s: float, lag: bool = True) -> bool:
         """Time checks: finite, not older than the last accepted, close to the filter time."""
@@ -488,21 +540,19 @@ class Ekf:
         dt_total = imu.time_s - self.time_s
         if dt_total <= 0.0:  # a sample from before a given initial time: nothing to integrate
             return
-        # Trapezoidal average of two point samples over the interval between them.
-        w = 0.5 * (gyro + prev_gyro) - self.gyro_bias_frd_radps
-        a = 0.5 * (accel + prev_accel) - self.accel_bias_frd_mps2
-        steps = max(1, math.ceil(dt_total / _MAX_PREDICT_STEP_S))
-        dt = dt_total / steps
-        for _ in range(steps):
-            self._predict(w, a, dt)
+        # Trapezoidal average of two point samples over the interval between them, the
+        # strapdown steps and the output offsets' decay: one compiled call.
+        self._update_q_rate()
+        self.q_frd_to_ned = _imu_predict(
+            self.pos_ned_m, self.vel_ned_mps, self.q_frd_to_ned, self.P, self._F, gyro, accel,
+            prev_gyro, prev_accel, self.gyro_bias_frd_radps, self.accel_bias_frd_mps2,
+            dt_total, self._q_rate, self._offsets, self._taus,
+        )  # fmt: skip
         self.time_s = imu.time_s
-        p = self.params
-        self._off_pos *= _decay(p.output_tau_pos_s, dt_total)
-        self._off_vel *= _decay(p.output_tau_vel_s, dt_total)
-        self._off_att *= _decay(p.output_tau_att_s, dt_total)
 
-    def _predict(self, w: np.ndarray, a: np.ndarray, dt: float) -> None:
-        """One prediction step of ``dt`` with bias-corrected rate ``w`` and force ``a``."""
+    def _update_q_rate(self) -> None:
+        """Process noise per second and output time constants, from ``params`` (which a
+        caller may replace)."""
         p = self.params
         if self._q_rate_params is not p:
             q_rate = self._q_rate
@@ -511,33 +561,25 @@ class Ekf:
             q_rate[BG] = p.gyro_bias_walk_radps2_rthz**2
             q_rate[BA] = p.accel_bias_walk_mps3_rthz**2
             q_rate[BB] = p.baro_bias_walk_mps_rthz**2
+            self._taus = np.array([p.output_tau_pos_s, p.output_tau_vel_s, p.output_tau_att_s])
             self._q_rate_params = p
-        self.q_frd_to_ned = _propagate(
-            self.pos_ned_m, self.vel_ned_mps, self.q_frd_to_ned, self.P, self._F,
-            np.ascontiguousarray(w), np.ascontiguousarray(a), dt, self._q_rate,
-        )  # fmt: skip
 
     def _correct(self, name: str, innov: np.ndarray, H: np.ndarray, R: np.ndarray) -> bool:
         """Gated EKF update (Joseph form) and error injection and reset (Solà 7.3–7.4)."""
-        PHt = self.P @ H.T
-        S = H @ PHt + R
-        test = innov**2 / np.diag(S)
+        test = np.empty(innov.shape[0])
+        accepted, q, d_baro = _gated_correct(
+            self.P, H, R, innov, self.params.gate_sigma**2, test, self.pos_ned_m,
+            self.vel_ned_mps, self.q_frd_to_ned, self.gyro_bias_frd_radps,
+            self.accel_bias_frd_mps2,
+        )  # fmt: skip
         self.innovation_test[name] = test
-        if not np.all(test <= self.params.gate_sigma**2):
+        if not accepted:
             self.stats.rejected_gate[name] += 1
             return False
-        self._inject(_joseph_update(self.P, PHt, S, innov, H, R))
+        self.q_frd_to_ned = q  # position, velocity and biases were corrected in place
+        self.baro_bias_m += float(d_baro)
         self.stats.accepted[name] += 1
         return True
-
-    def _inject(self, dx: np.ndarray) -> None:
-        self.pos_ned_m += dx[P_]
-        self.vel_ned_mps += dx[V_]
-        q = quat_multiply(self.q_frd_to_ned, _quat_exp(dx[TH]))
-        self.q_frd_to_ned = q / math.sqrt(float(q @ q))
-        self.gyro_bias_frd_radps += dx[BG]
-        self.accel_bias_frd_mps2 += dx[BA]
-        self.baro_bias_m += float(dx[BB])
 
     def _rejected_too_long(self, name: str, accepted: bool, time_s: float, timeout: float) -> bool:
         if accepted:

@@ -31,6 +31,8 @@ from flightstack.measurements import GpsFix, ImuSample, MagSample, SensorReading
 from flightstack.state import VehicleState
 
 _DOWN_NED = np.array([0.0, 0.0, 1.0])
+_F64 = np.dtype(np.float64)
+_add_reduce = np.add.reduce
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -42,6 +44,9 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def finite_array(values: np.ndarray, size: int) -> np.ndarray | None:
     """``values`` as a float array of ``size`` finite entries, or None if it is not one."""
+    if type(values) is np.ndarray and values.dtype == _F64 and values.shape == (size,):
+        # The estimators call this for every sample: one sum beats asarray + isfinite.
+        return values if math.isfinite(_add_reduce(values)) else None
     try:
         v = np.asarray(values, dtype=float)
     except (TypeError, ValueError):

@@ -7,12 +7,64 @@ random payloads, unknown messages) are counted and dropped: they never raise.
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
+from numba import njit
 from pymavlink.dialects.v20 import common as mavlink2
 
 from sitl.mavlink.transport import Address, Transport
+
+_HEADER_V2 = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+
+
+@njit(cache=True)
+def x25_crc(data: bytes, crc_extra: int) -> int:
+    """MAVLink's checksum of ``data`` then the message's CRC_EXTRA byte (pymavlink's x25crc,
+    which runs a Python loop per byte: the hottest part of packing a telemetry frame)."""
+    accum = 0xFFFF
+    for i in range(len(data) + 1):
+        b = data[i] if i < len(data) else crc_extra
+        tmp = (b ^ (accum & 0xFF)) & 0xFF
+        tmp = (tmp ^ (tmp << 4)) & 0xFF
+        accum = ((accum >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+    return accum
+
+
+def _return_payload(
+    mav: Any, crc_extra: int, payload: bytes, force_mavlink1: bool = False
+) -> bytes:
+    return payload
+
+
+def frame_v2(message: mavlink2.MAVLink_message, mav: mavlink2.MAVLink) -> bytes:
+    """The unsigned MAVLink 2 frame pymavlink's ``message.pack(mav)`` gives, byte for byte
+    (tests/test_vehicle_server.py checks it), with the message's packing state set alike."""
+    message._pack = _return_payload  # type: ignore[method-assign]  # this instance only
+    try:
+        payload = message.pack(mav)
+    finally:
+        del message._pack
+    plen = len(payload)
+    while plen > 1 and payload[plen - 1] == 0:  # MAVLink 2 trims trailing zeros
+        plen -= 1
+    payload = payload[:plen]
+    msg_id = message._header.msgId
+    header = _HEADER_V2.pack(
+        253, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF, msg_id >> 16
+    )
+    body = header[1:] + payload
+    crc = x25_crc(body, message.crc_extra)
+    frame = header + payload + _CRC.pack(crc)
+    message._payload = payload
+    message._header = mavlink2.MAVLink_header(msg_id, 0, 0, plen, mav.seq, mav.srcSystem,
+                                              mav.srcComponent)  # fmt: skip
+    message._msgbuf = bytearray(frame)
+    message._crc = crc
+    return frame
 
 
 @dataclass
@@ -60,6 +112,7 @@ class Link:
         self.streams: dict[str, Stream] = {
             name: Stream(1.0 / rate) for name, rate in self.rates_hz.items() if rate > 0
         }
+        self._next_due_s = 0.0  # the earliest next_s of the streams (due() is 250 Hz)
 
     def receive(self) -> list[tuple[mavlink2.MAVLink_message, Address]]:
         """Every message that arrived since the last call, with the address it came from."""
@@ -101,7 +154,16 @@ class Link:
         return mav
 
     def send(self, message: mavlink2.MAVLink_message) -> None:
-        self.mav.send(message)
+        mav = self.mav
+        if mav.signing.sign_outgoing or mav.send_callback is not None:
+            mav.send(message)
+            return
+        # What MAVLink.send does, with the frame packed by frame_v2.
+        frame = frame_v2(message, mav)
+        mav.file.write(frame)
+        mav.seq = (mav.seq + 1) % 256
+        mav.total_packets_sent += 1
+        mav.total_bytes_sent += len(frame)
 
     def set_interval(self, message_name: str, interval_s: float | None) -> None:
         """Stream ``message_name`` every ``interval_s``; None stops it."""
@@ -109,6 +171,7 @@ class Link:
             self.streams.pop(message_name, None)
         else:
             self.streams[message_name] = Stream(interval_s)
+        self._next_due_s = min((s.next_s for s in self.streams.values()), default=0.0)
 
     def default_interval(self, message_name: str) -> float | None:
         rate = self.rates_hz.get(message_name, 0.0)
@@ -116,12 +179,17 @@ class Link:
 
     def due(self, time_s: float) -> list[str]:
         """The streams due at ``time_s``; each is rescheduled one interval on."""
+        if time_s + 1e-9 < self._next_due_s:
+            return []
         names = []
+        next_due = float("inf")
         for name, stream in self.streams.items():
             if time_s + 1e-9 >= stream.next_s:
                 names.append(name)
                 # Keep the grid but never fall behind by more than one interval.
                 stream.next_s = max(stream.next_s + stream.interval_s, time_s)
+            next_due = min(next_due, stream.next_s)
+        self._next_due_s = next_due
         return names
 
     def close(self) -> None:

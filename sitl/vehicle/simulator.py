@@ -9,6 +9,7 @@ and the pacer wrap it).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -184,22 +185,20 @@ class Simulator:
     def snapshot(self) -> VehicleSnapshot:
         ap = self.autopilot
         c = ap.commander
-        if self._health_bits is None or self.time_s - self._health_bits[0] >= HEALTH_PERIOD_S:
-            self._health_bits = (
-                self.time_s,
-                c.sys_status_bits(ap.health(self.time_s), self.time_s),
-            )
+        time_s = self.time_s
+        if self._health_bits is None or time_s - self._health_bits[0] >= HEALTH_PERIOD_S:
+            self._health_bits = (time_s, c.sys_status_bits(ap.health(time_s), time_s))
         bits = self._health_bits[1]
         battery = ap.battery.state
         mission = ap.mission
-        airspeed = float(
-            np.linalg.norm(self.plant.state.vel_ned_mps - self.wind.mean_velocity_ned_mps())
-        )
+        truth = self.plant.state
+        air = truth.vel_ned_mps - self.wind.mean_velocity_ned_mps()
+        airspeed = math.sqrt(air[0] * air[0] + air[1] * air[1] + air[2] * air[2])
         estimate = ap.last_estimate if ap.last_estimate is not None else ap.estimate
         return VehicleSnapshot(
-            time_s=self.time_s,
+            time_s=time_s,
             estimate=estimate,
-            truth=self.plant.state,
+            truth=truth,
             home=self.config.home,
             armed=c.armed,
             base_mode=c.base_mode,
