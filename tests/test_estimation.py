@@ -557,3 +557,97 @@ def test_compiled_gated_correction_matches_the_numpy_formulas():
         np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3), np.zeros(3),
     )  # fmt: skip
     assert not ok and np.array_equal(P0, before)
+
+
+def _random_spd(rng, n=16):
+    a = rng.normal(size=(n, n)) * 0.1
+    return a @ a.T + np.eye(n) * 0.01
+
+
+def test_scalar_correction_kernel_matches_the_dense_joseph_update():
+    """``_scalar_correct`` (rank-one Joseph form) == ``_gated_correct`` with a 1-row H."""
+    from flightstack.estimation import ekf as E
+
+    rng = np.random.default_rng(21)
+    for _ in range(50):
+        P = _random_spd(rng)
+        h = rng.normal(size=16)
+        r, innov = float(rng.uniform(0.01, 1.0)), float(rng.normal())
+        state = [rng.normal(size=3) for _ in range(4)]
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        P1, P2 = P.copy(), P.copy()
+        s1, s2 = [v.copy() for v in state], [v.copy() for v in state]
+        test = np.empty(1)
+        ok1, q1, b1 = E._gated_correct(P1, h[None, :], np.array([[r]]), np.array([innov]), 25.0,
+                                       test, s1[0], s1[1], q, s1[2], s1[3])  # fmt: skip
+        ok2, q2, b2, t2 = E._scalar_correct(P2, h, r, innov, 25.0, s2[0], s2[1], q, s2[2], s2[3])
+        assert ok1 == ok2 and t2 == pytest.approx(test[0], rel=1e-12)
+        np.testing.assert_allclose(P2, P1, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(q2, q1, rtol=1e-12, atol=1e-14)
+        assert b2 == pytest.approx(b1, rel=1e-9, abs=1e-14)
+        for a, b in zip(s1, s2, strict=True):
+            np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-14)
+
+
+def test_mag_heading_kernel_matches_the_reference_set_up():
+    """``_mag_heading`` == the heading innovation, H and σ built in Python, then corrected."""
+    from flightstack.estimation import ekf as E
+    from flightstack.frames import quat_to_dcm
+
+    rng = np.random.default_rng(22)
+    for _ in range(50):
+        P = _random_spd(rng)
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        field_b = rng.normal(size=3) * 0.3
+        decl = float(rng.uniform(-0.5, 0.5))
+        r = quat_to_dcm(q)
+        field_w = r @ field_b
+        horizontal = math.hypot(field_w[0], field_w[1])
+        innov = E._wrap_pi(decl - math.atan2(field_w[1], field_w[0]))
+        H = np.zeros((1, 16))
+        H[0, 6:9] = r[2, :]
+        std = 5e-3 / horizontal
+        state = [rng.normal(size=3) for _ in range(4)]
+        s1, s2 = [v.copy() for v in state], [v.copy() for v in state]
+        P1, P2 = P.copy(), P.copy()
+        test = np.empty(1)
+        ok1, q1, _ = E._gated_correct(P1, H, np.array([[std**2]]), np.array([innov]), 1e6, test,
+                                      s1[0], s1[1], q, s1[2], s1[3])  # fmt: skip
+        status, q2, t2, innov2, std2 = E._mag_heading(P2, q, field_b, decl, 5e-3, 1e6, s2[0],
+                                                      s2[1], s2[2], s2[3])  # fmt: skip
+        assert status == int(ok1) and innov2 == pytest.approx(innov, abs=1e-12)
+        assert std2 == pytest.approx(std, rel=1e-12) and t2 == pytest.approx(test[0], rel=1e-9)
+        np.testing.assert_allclose(P2, P1, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(q2, q1, rtol=1e-12, atol=1e-14)
+
+
+def test_output_offset_kernel_matches_the_reference():
+    """``_carry_offsets`` == the output predictor's offsets computed with the frames module."""
+    from flightstack.estimation import ekf as E
+    from flightstack.frames import quat_conjugate, quat_multiply
+
+    def quat_log(q):
+        w, v = float(q[0]), q[1:]
+        if w < 0.0:
+            w, v = -w, -v
+        s = math.sqrt(float(v @ v))
+        return 2.0 * v if s < 1e-12 else (2.0 * math.atan2(s, w) / s) * v
+
+    rng = np.random.default_rng(23)
+    for _ in range(50):
+        offsets = rng.normal(size=(3, 3)) * 0.1
+        pos0, vel0, pos, vel = (rng.normal(size=3) for _ in range(4))
+        q0, q = rng.normal(size=4), rng.normal(size=4)
+        q0, q = q0 / np.linalg.norm(q0), q / np.linalg.norm(q)
+        expected = offsets.copy()
+        expected[0] += pos0 - pos
+        expected[1] += vel0 - vel
+        q_out = quat_multiply(E._quat_exp(expected[2]), q0)
+        expected[2] = quat_log(quat_multiply(q_out, quat_conjugate(q)))
+        E._carry_offsets(offsets, pos0, vel0, q0, pos, vel, q)
+        np.testing.assert_allclose(offsets, expected, rtol=1e-12, atol=1e-14)
+        same = offsets.copy()
+        E._carry_offsets(offsets, pos, vel, q, pos, vel, q)  # nothing moved: unchanged
+        np.testing.assert_array_equal(offsets, same)

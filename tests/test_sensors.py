@@ -476,3 +476,39 @@ def test_bad_sample_inputs_raise():
     mag = Magnetometer(np.random.default_rng(0), DEFAULT_FIELD_NED_GA)
     with pytest.raises(ValueError, match="q_frd_to_ned"):
         mag.sample(0.0, VehicleState(q_frd_to_ned=np.array([math.nan, 0.0, 0.0, 0.0])))
+
+
+def test_normal_stream_hands_out_the_generators_numbers_in_order():
+    from sitl.sensors.normals import NormalStream
+
+    sizes = np.random.default_rng(30).integers(0, 4, 3000)
+    stream, plain = NormalStream(np.random.default_rng(31), block=64), np.random.default_rng(31)
+    for size in sizes:
+        if size == 0:
+            assert stream.standard_normal() == plain.standard_normal()
+        else:
+            np.testing.assert_array_equal(stream.standard_normal(int(size)),
+                                          plain.standard_normal(int(size)))  # fmt: skip
+
+
+def test_suite_readings_are_those_of_unbuffered_generators():
+    """Drawing a block ahead changes no reading: a seeded run replays exactly."""
+    from flightstack.state import VehicleState
+
+    buffered = SensorSuite(np.random.default_rng(32), gps_delay_s=0.11)
+    plain = SensorSuite(np.random.default_rng(32), gps_delay_s=0.11)
+    for sensor in (plain.gps, plain.baro, plain.mag):
+        sensor._rng = sensor._rng.rng
+    plain.imu._gyro._rng = plain.imu._accel._rng = plain.imu._gyro._rng.rng
+    rng = np.random.default_rng(33)
+    for k in range(1500):
+        truth = VehicleState(rng.normal(size=3), rng.normal(size=3),
+                             np.array([1.0, 0.0, 0.0, 0.0]), rng.normal(size=3))  # fmt: skip
+        sums = rng.normal(size=6)
+        a = buffered.sample_cycle(k * 0.004, truth, sums, 4)
+        b = plain.sample_cycle(k * 0.004, truth, sums, 4)
+        for x, y in zip((a.imu, a.gps, a.baro, a.mag), (b.imu, b.gps, b.baro, b.mag), strict=True):
+            assert (x is None) == (y is None)
+            if x is not None:
+                for name, value in vars(x).items():
+                    np.testing.assert_array_equal(value, getattr(y, name))

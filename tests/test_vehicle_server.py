@@ -1,6 +1,7 @@
 """The vehicle's MAVLink server over in-memory links: commands, params, setpoints, hostility."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -177,3 +178,78 @@ def test_link_frames_are_byte_identical_to_pymavlink():
     link.mav.seq = 255
     link.send(telemetry.statustext(6, "x"))
     assert link.mav.seq == 0 and link.stats.sent == 1
+
+
+def test_highres_imu_flags_mark_only_new_mag_and_baro_samples_per_link():
+    """PX4's HIGHRES_IMU.hpp: accel/gyro bits every message, mag bits 6-8 with a new mag
+    sample, baro bits 9, 11, 12 with a new baro sample, per link; never bit 10."""
+    (onboard, onboard_peer), (gcs, gcs_peer) = LoopbackTransport.pair(), LoopbackTransport.pair()
+    sim = Simulator(SimulatorConfig(seed=3))
+    links = [
+        Link("onboard", onboard, 1, rates_hz={"HIGHRES_IMU": 250.0}),
+        Link("gcs", gcs, 1, rates_hz={"HIGHRES_IMU": 25.0}),
+    ]
+    server = VehicleServer(sim, links)
+    clients = [Gcs(onboard_peer), Gcs(gcs_peer)]
+    seen = [[], []]
+    for _ in range(250):
+        server.poll()
+        sim.cycle()
+        server.publish()
+        for client, out in zip(clients, seen, strict=True):
+            out.extend(m for m in client.messages() if m.get_type() == "HIGHRES_IMU")
+    for out, rate in zip(seen, (250.0, 25.0), strict=True):
+        assert len(out) == pytest.approx(rate, abs=1)
+        assert all(m.fields_updated & 0x3F == 0x3F for m in out)
+        assert not any(m.fields_updated & (1 << 10) for m in out)
+        mag_new = [bool(m.fields_updated & 0x1C0) for m in out]
+        baro_new = [bool(m.fields_updated & 0x1A00) for m in out]
+        assert all(m.fields_updated & 0x1C0 in (0, 0x1C0) for m in out)
+        assert all(m.fields_updated & 0x1A00 in (0, 0x1A00) for m in out)
+        # A flagged sample differs from the last one reported; an unflagged one repeats it.
+        pairs = zip(out[:-1], out[1:], mag_new[1:], baro_new[1:], strict=True)
+        for prev, cur, new_mag, new_baro in pairs:
+            assert new_mag == (cur.xmag != prev.xmag)
+            assert new_baro == (cur.abs_pressure != prev.abs_pressure)
+    fast_mag, fast_baro = (sum(f) for f in zip(*[(bool(m.fields_updated & 0x1C0),
+                                                  bool(m.fields_updated & 0x1A00))
+                                                 for m in seen[0]], strict=True))  # fmt: skip
+    assert fast_mag == pytest.approx(100, abs=2) and fast_baro == pytest.approx(50, abs=2)
+    slow = seen[1]  # 25 Hz: every message has a newer mag and baro sample than the last
+    assert all(m.fields_updated == 0x1BFF for m in slow[1:])
+
+
+def test_mission_current_reports_the_mission_state():
+    """MISSION_CURRENT.mission_state (MISSION_STATE): 1 no mission, 2 uploaded and not
+    started, 3 flying it, 5 flown to its end (PX4 mavlink_mission.cpp)."""
+    from mission.plan import load_plan
+    from sitl.vehicle.commander import CommandResult
+
+    ours, theirs = LoopbackTransport.pair()
+    sim = Simulator(SimulatorConfig(seed=2))
+    server = VehicleServer(sim, [Link("onboard", ours, 1, rates_hz={"MISSION_CURRENT": 1.0})])
+    gcs = Gcs(theirs)
+
+    def states(seconds):
+        run(sim, server, seconds)
+        return [m.mission_state for m in gcs.messages() if m.get_type() == "MISSION_CURRENT"]
+
+    assert set(states(2.0)) == {M.MISSION_STATE_NO_MISSION}
+    plan = Path(__file__).resolve().parents[1] / "mission" / "plans" / "demo.plan"
+    sim.autopilot.mission.replace(load_plan(plan).items)
+    assert states(1.5)[-1] == M.MISSION_STATE_NOT_STARTED
+    ap = sim.autopilot
+    while ap.commander.arming_failures(ap.health(sim.time_s), sim.time_s):
+        run(sim, server, 0.5)
+    assert ap.command(400, (1.0,), sim.time_s) is CommandResult.ACCEPTED
+    assert ap.command(300, (0.0,), sim.time_s) is CommandResult.ACCEPTED
+    assert states(3.0)[-1] == M.MISSION_STATE_ACTIVE
+    seen = []
+    for _ in range(400):
+        seen += states(1.0)
+        if not ap.commander.armed:
+            break
+    assert M.MISSION_STATE_COMPLETE in seen and seen[-1] == M.MISSION_STATE_COMPLETE
+    assert set(seen) <= {M.MISSION_STATE_ACTIVE, M.MISSION_STATE_COMPLETE}
+    sim.autopilot.mission.clear()
+    assert states(1.5)[-1] == M.MISSION_STATE_NO_MISSION

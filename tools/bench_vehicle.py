@@ -37,12 +37,15 @@ def headless_rtf() -> dict[str, float]:
         Link("gcs", LoopbackTransport.pair()[0], 1, rates_hz=dict(GCS_RATES_HZ)),
     ]
     server = VehicleServer(sim, links)
+    cpu_started = time.process_time()  # the machine may be shared: CPU time says more
     report = fly_plan(VehicleRunner(sim, server, Pacer(0.0)), load_plan(PLAN).items)
+    cpu_s = time.process_time() - cpu_started
     sent = sum(link.stats.sent for link in links)
     return {
         "headless_rtf": round(report.sim_s / report.wall_s, 2),
         "headless_sim_s": round(report.sim_s, 1),
         "headless_wall_s": round(report.wall_s, 2),
+        "headless_cpu_rtf": round(report.sim_s / cpu_s, 2),
         "headless_messages_per_sim_s": round(sent / report.sim_s, 1),
         "headless_mission_ok": report.ok,
     }

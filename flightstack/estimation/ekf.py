@@ -65,6 +65,8 @@ ERROR_STATE_NAMES = (
 _GRAVITY_NED = np.array([0.0, 0.0, STANDARD_GRAVITY_MPS2])
 _MAX_PREDICT_STEP_S = 0.02  # longer IMU gaps are integrated in steps, so F stays first-order
 _FIX_TYPE_3D = 3
+_BARO_H = np.zeros(N_ERR)  # the baro measures offset minus down: h = e_BB - e_pd
+_BARO_H[2], _BARO_H[BB] = -1.0, 1.0
 
 
 @njit(cache=True)
@@ -175,22 +177,102 @@ def _gated_correct(P, H, R, innov, gate2, test, pos, vel, q, bg, ba):  # type: i
 
 
 @njit(cache=True)
+def _scalar_correct(P, h, r, innov, gate2, pos, vel, q, bg, ba):  # type: ignore[no-untyped-def]
+    """``_gated_correct`` for one measurement row ``h`` (16) of variance ``r``: the Joseph
+    form (I - K h) P (I - K h)ᵀ + K r Kᵀ expanded for a rank-one H, which is
+    P - K (Ph)ᵀ - (Ph) Kᵀ + s K Kᵀ, O(n²) instead of three dense products. Returns
+    (accepted, new attitude, baro-offset correction, normalised innovation squared)."""
+    n = P.shape[0]
+    ph = P @ h
+    s = r
+    for i in range(n):
+        s += h[i] * ph[i]
+    test = innov * innov / s
+    if not test <= gate2:
+        return False, q, 0.0, test
+    k = ph / s
+    dx = k * innov
+    P_new = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            P_new[i, j] = P[i, j] - k[i] * ph[j] - ph[i] * k[j] + s * k[i] * k[j]
+    g = np.eye(3) - _skew(0.5 * dx[6:9])
+    P_new[6:9, :] = g @ np.ascontiguousarray(P_new[6:9, :])
+    P_new[:, 6:9] = np.ascontiguousarray(P_new[:, 6:9]) @ np.ascontiguousarray(g.T)
+    for i in range(n):
+        for j in range(n):
+            P[i, j] = 0.5 * (P_new[i, j] + P_new[j, i])
+    for i in range(3):
+        pos[i] += dx[i]
+        vel[i] += dx[3 + i]
+    q_new = quat_multiply(q, _quat_exp(dx[6:9]))
+    q_new /= math.sqrt(q_new[0] ** 2 + q_new[1] ** 2 + q_new[2] ** 2 + q_new[3] ** 2)
+    for i in range(3):
+        bg[i] += dx[9 + i]
+        ba[i] += dx[12 + i]
+    return True, q_new, dx[15], test
+
+
+@njit(cache=True)
+def _mag_heading(P, q, field_b, declination, mag_std, gate2, pos, vel, bg, ba):  # type: ignore[no-untyped-def]
+    """``Ekf._mag`` in heading mode, set-up and correction in one call: the measured field
+    rotated into NED should point along the declination; the difference is a rotation
+    about world down, δθ_body = Rᵀ e_down δψ, so h = e_downᵀ R. Returns (status: -1 too
+    little horizontal field, 0 gated out, 1 fused; new attitude; test; innovation; σ)."""
+    r = quat_to_dcm(q)
+    fw0 = r[0, 0] * field_b[0] + r[0, 1] * field_b[1] + r[0, 2] * field_b[2]
+    fw1 = r[1, 0] * field_b[0] + r[1, 1] * field_b[1] + r[1, 2] * field_b[2]
+    horizontal = math.hypot(fw0, fw1)
+    if not horizontal > 1e-6:
+        return -1, q, 0.0, 0.0, 0.0
+    a = declination - math.atan2(fw1, fw0)
+    innov = (a + math.pi) % (2.0 * math.pi) - math.pi
+    h = np.zeros(P.shape[0])
+    h[6] = r[2, 0]
+    h[7] = r[2, 1]
+    h[8] = r[2, 2]
+    std_rad = mag_std / horizontal
+    ok, q_new, _, test = _scalar_correct(P, h, std_rad * std_rad, innov, gate2, pos, vel, q, bg,
+                                         ba)  # fmt: skip
+    return (1 if ok else 0), q_new, test, innov, std_rad
+
+
+@njit(cache=True)
+def _quat_log_c(q: np.ndarray) -> np.ndarray:
+    """Rotation vector of the unit quaternion ``q`` (shortest way), inverse of ``_quat_exp``."""
+    w = q[0]
+    v = q[1:].copy()
+    if w < 0.0:
+        w = -w
+        v = -v
+    s = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    if s < 1e-12:
+        return 2.0 * v
+    return (2.0 * math.atan2(s, w) / s) * v
+
+
+@njit(cache=True)
+def _carry_offsets(offsets, pos0, vel0, q0, pos, vel, q):  # type: ignore[no-untyped-def]
+    """Output predictor: what a correction moved the filter by (from ``pos0``, ``vel0``,
+    ``q0``) joins the offsets, so the output does not jump (rows pos, vel, att)."""
+    same_q = True
+    for k in range(3):
+        offsets[0, k] += pos0[k] - pos[k]
+        offsets[1, k] += vel0[k] - vel[k]
+    for k in range(4):
+        if q0[k] != q[k]:
+            same_q = False
+    if not same_q:
+        q_out = quat_multiply(_quat_exp(offsets[2]), q0)
+        offsets[2, :] = _quat_log_c(quat_multiply(q_out, quat_conjugate(q)))
+
+
+@njit(cache=True)
 def _output(pos, vel, q, offsets):  # type: ignore[no-untyped-def]
     """The output predictor's state: filter state plus the offsets (rows pos, vel, att)."""
     q_out = quat_multiply(_quat_exp(offsets[2]), q)
     q_out /= math.sqrt(q_out[0] ** 2 + q_out[1] ** 2 + q_out[2] ** 2 + q_out[3] ** 2)
     return pos + offsets[0], vel + offsets[1], q_out
-
-
-def _quat_log(q: np.ndarray) -> np.ndarray:
-    """Rotation vector of the unit quaternion ``q`` (shortest way), inverse of ``_quat_exp``."""
-    w, v = float(q[0]), q[1:]
-    if w < 0.0:
-        w, v = -w, -v
-    s = math.sqrt(float(v @ v))
-    if s < 1e-12:
-        return 2.0 * v
-    return (2.0 * math.atan2(s, w) / s) * v
 
 
 def _wrap_pi(a: float) -> float:
@@ -498,11 +580,8 @@ class Ekf:
         if readings.mag is not None:
             self._mag(readings.mag)
         # Output predictor: what the corrections just moved is handed out gradually.
-        self._off_pos += pos - self.pos_ned_m
-        self._off_vel += vel - self.vel_ned_mps
-        if not np.array_equal(q, self.q_frd_to_ned):
-            q_out = quat_multiply(_quat_exp(self._off_att), q)
-            self._off_att[:] = _quat_log(quat_multiply(q_out, quat_conjugate(self.q_frd_to_ned)))
+        _carry_offsets(self._offsets, pos, vel, q, self.pos_ned_m, self.vel_ned_mps,
+                       self.q_frd_to_ned)  # fmt: skip
 
     def _accept(self, name: str, time_s: float, lag: bool = True) -> bool:
         """Time checks: finite, not older than the last accepted, close to the filter time."""
@@ -581,6 +660,26 @@ class Ekf:
         self.stats.accepted[name] += 1
         return True
 
+    def _correct_scalar(self, name: str, innov: float, h: np.ndarray, r: float) -> bool:
+        """``_correct`` for a single measurement row ``h`` of variance ``r``."""
+        accepted, q, d_baro, test = _scalar_correct(
+            self.P, h, r, innov, self.params.gate_sigma**2, self.pos_ned_m, self.vel_ned_mps,
+            self.q_frd_to_ned, self.gyro_bias_frd_radps, self.accel_bias_frd_mps2,
+        )  # fmt: skip
+        return self._after_correct(name, accepted, q, d_baro, test)
+
+    def _after_correct(
+        self, name: str, accepted: bool, q: np.ndarray, d_baro: float, test: float
+    ) -> bool:
+        self.innovation_test[name] = np.array([test])
+        if not accepted:
+            self.stats.rejected_gate[name] += 1
+            return False
+        self.q_frd_to_ned = q
+        self.baro_bias_m += float(d_baro)
+        self.stats.accepted[name] += 1
+        return True
+
     def _rejected_too_long(self, name: str, accepted: bool, time_s: float, timeout: float) -> bool:
         if accepted:
             self._first_reject_s[name] = None
@@ -651,11 +750,8 @@ class Ekf:
             self.P[:, BB] = self.P[:, 2]
             self.P[BB, BB] = self.P[2, 2] + self.params.baro_std_m**2
             return
-        H = np.zeros((1, N_ERR))
-        H[0, 2] = -1.0
-        H[0, BB] = 1.0
-        innov = np.array([height_m - (-self.pos_ned_m[2] + self.baro_bias_m)])
-        self._correct("baro", innov, H, np.array([[self.params.baro_std_m**2]]))
+        innov = height_m - (-float(self.pos_ned_m[2]) + self.baro_bias_m)
+        self._correct_scalar("baro", innov, _BARO_H, self.params.baro_std_m**2)
 
     def _mag(self, mag: MagSample) -> None:
         if not self._accept("mag", mag.time_s):
@@ -665,29 +761,26 @@ class Ekf:
             self.stats.rejected_bad["mag"] += 1
             return
         self._last_time["mag"] = mag.time_s
-        r = quat_to_dcm(self.q_frd_to_ned)
         p = self.params
         if p.mag_mode == "3axis":
+            r = quat_to_dcm(self.q_frd_to_ned)
             predicted = r.T @ self.field_ned_ga
             H = np.zeros((3, N_ERR))
             H[:, TH] = _skew(predicted)  # R(δθ)ᵀ Rᵀ m ≈ Rᵀ m + [Rᵀ m]× δθ
             self._correct("mag", field_b - predicted, H, np.eye(3) * p.mag_std_ga**2)
             return
-        # Tilt-compensated heading: the measured field rotated into NED with the estimated
-        # attitude should point along the declination; the difference is a rotation about
-        # world down, which is δθ_body = Rᵀ e_down δψ, so H = e_downᵀ R.
-        field_w = r @ field_b
-        horizontal = math.hypot(field_w[0], field_w[1])
-        if not horizontal > 1e-6:
+        # Tilt-compensated heading (``_mag_heading``): set-up and correction compiled.
+        status, q, test, innov, std_rad = _mag_heading(
+            self.P, self.q_frd_to_ned, field_b, self.declination_rad, p.mag_std_ga,
+            p.gate_sigma**2, self.pos_ned_m, self.vel_ned_mps, self.gyro_bias_frd_radps,
+            self.accel_bias_frd_mps2,
+        )  # fmt: skip
+        if status < 0:
             self.stats.rejected_bad["mag"] += 1
             return
-        innov = np.array([_wrap_pi(self.declination_rad - math.atan2(field_w[1], field_w[0]))])
-        H = np.zeros((1, N_ERR))
-        H[0, TH] = r[2, :]
-        std_rad = p.mag_std_ga / horizontal
-        ok = self._correct("mag", innov, H, np.array([[std_rad**2]]))
+        ok = self._after_correct("mag", status > 0, q, 0.0, test)
         if self._rejected_too_long("mag", ok, mag.time_s, p.heading_reset_timeout_s):
-            self._reset_yaw(float(innov[0]), std_rad)
+            self._reset_yaw(float(innov), std_rad)
 
     def _reset_yaw(self, yaw_change_rad: float, std_rad: float) -> None:
         """Rotate the attitude about world down by the heading innovation (EKF2 yaw reset)."""

@@ -40,28 +40,40 @@ def _return_payload(
     return payload
 
 
-def frame_v2(message: mavlink2.MAVLink_message, mav: mavlink2.MAVLink) -> bytes:
-    """The unsigned MAVLink 2 frame pymavlink's ``message.pack(mav)`` gives, byte for byte
-    (tests/test_vehicle_server.py checks it), with the message's packing state set alike."""
+def pack_payload(message: mavlink2.MAVLink_message, mav: mavlink2.MAVLink) -> bytes:
+    """The message's MAVLink 2 payload, trailing zeros trimmed. It does not depend on the
+    link (sequence and ids live in the header), so a message going out on several links is
+    packed once and framed per link."""
     message._pack = _return_payload  # type: ignore[method-assign]  # this instance only
     try:
-        payload = message.pack(mav)
+        payload: bytes = message.pack(mav)
     finally:
         del message._pack
     plen = len(payload)
-    while plen > 1 and payload[plen - 1] == 0:  # MAVLink 2 trims trailing zeros
-        plen -= 1
-    payload = payload[:plen]
+    if plen > 1 and payload[plen - 1] == 0:  # MAVLink 2 trims trailing zeros
+        payload = payload.rstrip(b"\x00") or payload[:1]
+    return payload
+
+
+def frame_v2(
+    message: mavlink2.MAVLink_message, mav: mavlink2.MAVLink, payload: bytes | None = None
+) -> bytes:
+    """The unsigned MAVLink 2 frame pymavlink's ``message.pack(mav)`` gives, byte for byte
+    (tests/test_vehicle_server.py checks it), with the message's packing state set alike.
+    ``payload``: the message's ``pack_payload``, if already packed for another link."""
+    if payload is None:
+        payload = pack_payload(message, mav)
+    plen = len(payload)
     msg_id = message._header.msgId
+    seq, src_system, src_component = mav.seq, mav.srcSystem, mav.srcComponent
     header = _HEADER_V2.pack(
-        253, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF, msg_id >> 16
+        253, plen, 0, 0, seq, src_system, src_component, msg_id & 0xFFFF, msg_id >> 16
     )
-    body = header[1:] + payload
-    crc = x25_crc(body, message.crc_extra)
+    crc = x25_crc(header[1:] + payload, message.crc_extra)
     frame = header + payload + _CRC.pack(crc)
     message._payload = payload
-    message._header = mavlink2.MAVLink_header(msg_id, 0, 0, plen, mav.seq, mav.srcSystem,
-                                              mav.srcComponent)  # fmt: skip
+    message._header = mavlink2.MAVLink_header(msg_id, 0, 0, plen, seq, src_system,
+                                              src_component)  # fmt: skip
     message._msgbuf = bytearray(frame)
     message._crc = crc
     return frame
@@ -153,15 +165,19 @@ class Link:
             mav.seq = self.mav.seq
         return mav
 
-    def send(self, message: mavlink2.MAVLink_message) -> None:
+    def send(self, message: mavlink2.MAVLink_message, payload: bytes | None = None) -> None:
+        """Frame and send ``message``; ``payload`` is its ``pack_payload`` if already known."""
         mav = self.mav
         if mav.signing.sign_outgoing or mav.send_callback is not None:
             mav.send(message)
             return
         # What MAVLink.send does, with the frame packed by frame_v2.
-        frame = frame_v2(message, mav)
-        mav.file.write(frame)
-        mav.seq = (mav.seq + 1) % 256
+        frame = frame_v2(message, mav, payload)
+        self.transport.send(frame)
+        self.stats.sent += 1
+        if self.recorder is not None:
+            self.recorder(frame)
+        mav.seq = (mav.seq + 1) & 0xFF
         mav.total_packets_sent += 1
         mav.total_bytes_sent += len(frame)
 

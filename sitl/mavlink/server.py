@@ -21,7 +21,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from flightstack.frames import yaw_of
 from flightstack.reference import Setpoint
 from sitl.mavlink import telemetry
-from sitl.mavlink.link import Link
+from sitl.mavlink.link import Link, pack_payload
 from sitl.mavlink.mission_protocol import MissionServer
 from sitl.vehicle import navigator as nav
 from sitl.vehicle.commander import CommandResult
@@ -61,6 +61,8 @@ class VehicleServer:
         self._reached: list[tuple[int, int]] = []  # (seq, repeats left)
         self.items_reached: list[int] = []  # every MISSION_ITEM_REACHED announced, in order
         self._param_queue: list[tuple[Link, int]] = []
+        # Per link: the (mag, baro) sample times its last HIGHRES_IMU reported.
+        self._imu_seen: list[tuple[float | None, float | None]] = [(None, None) for _ in links]
 
     # --- receiving --------------------------------------------------------------------------
     def poll(self) -> None:
@@ -215,36 +217,73 @@ class VehicleServer:
     # --- sending ----------------------------------------------------------------------------
     def publish(self) -> None:
         """Send whatever is due on each link now: streams, events, queued parameters."""
-        autopilot = self.sim.autopilot
-        texts = [telemetry.statustext(int(e.severity), e.text) for e in autopilot.pop_events()]
+        sim = self.sim
+        autopilot = sim.autopilot
+        events = autopilot.pop_events()
+        texts = [telemetry.statustext(int(e.severity), e.text) for e in events]
         changed = False
-        for event in autopilot.nav_events:
-            if isinstance(event, nav.ItemReached):
-                self._reached.append((event.seq, ITEM_REACHED_REPEATS))
-                self.items_reached.append(event.seq)
-            if isinstance(event, nav.CurrentChanged):
-                changed |= autopilot.mission.set_current(event.seq)
-        autopilot.nav_events.clear()
+        if autopilot.nav_events:
+            for event in autopilot.nav_events:
+                if isinstance(event, nav.ItemReached):
+                    self._reached.append((event.seq, ITEM_REACHED_REPEATS))
+                    self.items_reached.append(event.seq)
+                elif isinstance(event, nav.CurrentChanged):
+                    changed |= autopilot.mission.set_current(event.seq)
+                elif isinstance(event, nav.MissionFinished):
+                    changed = True  # mission_state turns COMPLETE: say so now, not in 1 s
+            autopilot.nav_events.clear()
         reached = [M.MAVLink_mission_item_reached_message(seq) for seq, _ in self._reached]
-        self._reached = [(s, n - 1) for s, n in self._reached if n > 1]
-        changed |= any(m.clear_changed() for m in self.missions)
-        captured = [telemetry.camera_image_captured(i) for i in self.sim.captured_images()]
-        due = [(link, link.due(self.sim.time_s)) for link in self.links]
-        self._send_queued_params(limit=50)
+        if self._reached:
+            self._reached = [(s, n - 1) for s, n in self._reached if n > 1]
+        for missions in self.missions:
+            changed |= missions.clear_changed()
+        images = sim.captured_images() if sim.camera is not None else []
+        captured = [telemetry.camera_image_captured(i) for i in images]
+        time_s = sim.time_s
+        due = [(link, link.due(time_s)) for link in self.links]
+        if self._param_queue:
+            self._send_queued_params(limit=50)
         if not (texts or reached or captured or changed or any(names for _, names in due)):
             return  # nothing to say: skip building the snapshot
-        snapshot = self.sim.snapshot()
-        built: dict[str, mavlink2.MAVLink_message | None] = {}
-        for link, names in due:
-            for message in texts + reached + captured:
+        snapshot = sim.snapshot()
+        events_out = texts + reached + captured
+        if changed:
+            events_out.append(telemetry.mission_current(snapshot))
+        # A message due on several links is built and packed once; only headers differ.
+        built: dict[object, tuple[mavlink2.MAVLink_message, bytes] | None] = {}
+        for index, (link, names) in enumerate(due):
+            for message in events_out:
                 link.send(message)
-            if changed:
-                link.send(telemetry.mission_current(snapshot))
             for name in names:
-                if name not in built:  # a stream due on both links is built once
-                    built[name] = telemetry.BUILDERS[name](snapshot)
-                if built[name] is not None:
-                    link.send(built[name])
+                key: object = name
+                if name == "HIGHRES_IMU":
+                    key = self._highres_imu_key(index, snapshot)
+                if key not in built:
+                    built[key] = self._build(name, key, snapshot, link)
+                entry = built[key]
+                if entry is not None:
+                    link.send(entry[0], entry[1])
+
+    def _highres_imu_key(self, index: int, snapshot: telemetry.VehicleSnapshot) -> object:
+        """Whether this link has seen the current mag and baro samples in a HIGHRES_IMU (PX4
+        keeps that per link: each stream instance has its own subscriptions)."""
+        mag_s = snapshot.mag.time_s if snapshot.mag is not None else None
+        baro_s = snapshot.baro.time_s if snapshot.baro is not None else None
+        seen_mag, seen_baro = self._imu_seen[index]
+        self._imu_seen[index] = (mag_s, baro_s)
+        return ("HIGHRES_IMU", mag_s != seen_mag, baro_s != seen_baro)
+
+    @staticmethod
+    def _build(
+        name: str, key: object, snapshot: telemetry.VehicleSnapshot, link: Link
+    ) -> tuple[mavlink2.MAVLink_message, bytes] | None:
+        if isinstance(key, tuple):
+            message = telemetry.highres_imu(snapshot, key[1], key[2])
+        else:
+            message = telemetry.BUILDERS[name](snapshot)
+        if message is None:
+            return None
+        return message, pack_payload(message, link.mav)
 
     def _send_queued_params(self, limit: int) -> None:
         params = self.sim.autopilot.params

@@ -66,7 +66,7 @@ class VehicleSnapshot:
     airspeed_mps: float = 0.0
     mission_seq: int = 0
     mission_total: int = 0
-    mission_state: int = 0
+    mission_state: int = 0  # MISSION_STATE: 0 unknown, 1 none, 2 not started, 3 active, ...
     gps: GpsFix | None = None
     imu: ImuSample | None = None
     baro: BaroSample | None = None
@@ -151,21 +151,44 @@ def gps_raw_int(s: VehicleSnapshot) -> MAVLink_message | None:
     )  # fmt: skip
 
 
-HIGHRES_IMU_ALL_FIELDS = 0x1FFF  # acc, gyro, mag, abs pressure, diff, pressure alt, temp
+# HIGHRES_IMU.fields_updated (HIGHRES_IMU_UPDATED_FLAGS): PX4 sets accel and gyro with every
+# sample, mag with a new magnetometer sample, and abs pressure, pressure altitude and
+# temperature with a new baro sample; never differential pressure without an airspeed
+# sensor (mavlink/streams/HIGHRES_IMU.hpp). A companion spots new mag/baro data by them.
+HIGHRES_IMU_IMU_FIELDS = 0x003F  # xacc..zgyro, bits 0-5
+HIGHRES_IMU_MAG_FIELDS = 0x01C0  # xmag..zmag, bits 6-8
+HIGHRES_IMU_BARO_FIELDS = (1 << 9) | (1 << 11) | (1 << 12)  # abs pressure, alt, temperature
+HIGHRES_IMU_ALL_FIELDS = 0x1FFF  # every flag, diff pressure (bit 10) included
 
 
-def highres_imu(s: VehicleSnapshot) -> MAVLink_message | None:
+def highres_imu(
+    s: VehicleSnapshot, mag_updated: bool | None = None, baro_updated: bool | None = None
+) -> MAVLink_message | None:
+    """HIGHRES_IMU; ``mag_updated`` / ``baro_updated`` say whether the link has a sample it
+    has not reported yet (None: whether there is one at all, as for a one-off request)."""
     if s.imu is None:
         return None
-    ax, ay, az = s.imu.accel_frd_mps2
-    gx, gy, gz = s.imu.gyro_frd_radps
-    mx, my, mz = s.mag.field_frd_ga if s.mag is not None else (0.0, 0.0, 0.0)
-    pressure_hpa = s.baro.pressure_pa / 100.0 if s.baro is not None else 0.0
-    pressure_alt = s.baro.pressure_alt_m if s.baro is not None else 0.0
-    temperature = s.baro.temperature_c if s.baro is not None else 0.0
+    ax, ay, az = s.imu.accel_frd_mps2.tolist()
+    gx, gy, gz = s.imu.gyro_frd_radps.tolist()
+    fields = HIGHRES_IMU_IMU_FIELDS
+    if s.mag is not None:
+        mx, my, mz = s.mag.field_frd_ga.tolist()
+        if mag_updated is None or mag_updated:
+            fields |= HIGHRES_IMU_MAG_FIELDS
+    else:
+        mx = my = mz = 0.0
+    baro = s.baro
+    if baro is not None:
+        pressure_hpa = baro.pressure_pa / 100.0
+        pressure_alt = baro.pressure_alt_m
+        temperature = baro.temperature_c
+        if baro_updated is None or baro_updated:
+            fields |= HIGHRES_IMU_BARO_FIELDS
+    else:
+        pressure_hpa = pressure_alt = temperature = 0.0
     return M.MAVLink_highres_imu_message(
         int(round(s.imu.time_s * 1e6)), ax, ay, az, gx, gy, gz, mx, my, mz, pressure_hpa, 0.0,
-        pressure_alt, temperature, HIGHRES_IMU_ALL_FIELDS, 0,
+        pressure_alt, temperature, fields, 0,
     )  # fmt: skip
 
 

@@ -32,6 +32,7 @@ from sitl.sensors.mag import (
     MagNoise,
     earth_field_ned_ga,
 )
+from sitl.sensors.normals import NormalStream
 from sitl.sensors.sample_clock import SampleClock
 
 __all__ = [
@@ -50,6 +51,7 @@ __all__ = [
     "MagNoise",
     "MagSample",
     "Magnetometer",
+    "NormalStream",
     "SampleClock",
     "SensorReadings",
     "SensorSuite",
@@ -84,7 +86,8 @@ class SensorSuite:
         mag_rate_hz: float = 100.0,
         field_ned_ga: np.ndarray | None = None,
     ) -> None:
-        imu_rng, gps_rng, baro_rng, mag_rng = rng.spawn(4)
+        # The children are the sensors' own: each may draw its normals a block ahead.
+        imu_rng, gps_rng, baro_rng, mag_rng = (NormalStream(r) for r in rng.spawn(4))
         self.home = home
         self.imu = Imu(imu_rng, imu_noise, imu_rate_hz)
         self.gps = Gps(gps_rng, home, gps_noise, gps_rate_hz, gps_delay_s)

@@ -28,6 +28,7 @@ from flightstack.checks import (
 from flightstack.geodetic import DEFAULT_HOME, Home
 from flightstack.measurements import BaroSample
 from flightstack.state import VehicleState
+from sitl.sensors.normals import NormalStream
 from sitl.sensors.sample_clock import SampleClock
 
 ISA_P0_PA = 101325.0
@@ -95,7 +96,7 @@ class Baro:
 
     def __init__(
         self,
-        rng: np.random.Generator,
+        rng: np.random.Generator | NormalStream,
         home: Home = DEFAULT_HOME,
         rate_hz: float = 50.0,
         noise: BaroNoise | None = None,

@@ -30,6 +30,7 @@ from flightstack.checks import require_non_negative, require_positive, require_v
 from flightstack.geodetic import DEFAULT_HOME, Home, ned_to_geodetic
 from flightstack.measurements import GpsFix
 from flightstack.state import VehicleState
+from sitl.sensors.normals import NormalStream
 from sitl.sensors.sample_clock import SampleClock
 
 #: GPS_FIX_TYPE values from MAVLink common.xml.
@@ -120,7 +121,7 @@ class Gps:
 
     def __init__(
         self,
-        rng: np.random.Generator,
+        rng: np.random.Generator | NormalStream,
         home: Home = DEFAULT_HOME,
         noise: GpsNoise | None = None,
         rate_hz: float = 10.0,

@@ -27,6 +27,7 @@ import numpy as np
 from flightstack.checks import require_non_negative, require_positive, require_vector3
 from flightstack.measurements import ImuSample
 from flightstack.state import VehicleState
+from sitl.sensors.normals import NormalStream
 from sitl.sensors.sample_clock import SampleClock
 
 
@@ -74,7 +75,7 @@ class _BiasedWhiteNoise:
 
     def __init__(
         self,
-        rng: np.random.Generator,
+        rng: np.random.Generator | NormalStream,
         density: float,
         random_walk: float,
         tau_s: float,
@@ -111,7 +112,7 @@ class Imu:
 
     def __init__(
         self,
-        rng: np.random.Generator,
+        rng: np.random.Generator | NormalStream,
         noise: ImuNoise | None = None,
         rate_hz: float = 250.0,
     ) -> None:

@@ -27,6 +27,7 @@ from flightstack.frames import rotate_world_to_body
 from flightstack.geodetic import DEFAULT_HOME, Home, earth_field_ned_ga
 from flightstack.measurements import MagSample
 from flightstack.state import VehicleState
+from sitl.sensors.normals import NormalStream
 from sitl.sensors.sample_clock import SampleClock
 
 
@@ -58,7 +59,7 @@ class Magnetometer:
 
     def __init__(
         self,
-        rng: np.random.Generator,
+        rng: np.random.Generator | NormalStream,
         field_ned_ga: np.ndarray | None = None,
         rate_hz: float = 100.0,
         noise: MagNoise | None = None,

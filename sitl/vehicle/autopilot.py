@@ -43,12 +43,19 @@ CMD_DO_CHANGE_SPEED = 178
 CMD_DO_SET_MISSION_CURRENT = 224
 CMD_MISSION_START = 300
 CMD_COMPONENT_ARM_DISARM = 400
+# MISSION_STATE (common.xml), MISSION_CURRENT.mission_state.
+MISSION_STATE_NO_MISSION = 1
+MISSION_STATE_NOT_STARTED = 2
+MISSION_STATE_ACTIVE = 3
+MISSION_STATE_PAUSED = 4
+MISSION_STATE_COMPLETE = 5
 FORCE_MAGIC = 21196  # param2 of COMPONENT_ARM_DISARM that forces it (PX4)
 
 POSITION_PERIOD_S = 0.008  # the position loop at 125 Hz, the attitude loop at 250 Hz (PX4
 # runs mc_pos_control on each EKF2 position output, about 100 Hz)
 LAND_DETECTOR_PERIOD_S = 0.02  # PX4's land detector runs at 50 Hz (LandDetector.h)
 BATTERY_PERIOD_S = 0.04  # the pack changes slowly: 25 Hz coulomb counting is plenty
+HEALTH_PERIOD_S = 0.1  # commander checks at 10 Hz, as PX4's commander loop runs
 SENSOR_TIMEOUT_S = 0.5  # a sensor silent this long is reported unhealthy
 OFFBOARD_TIMEOUT_S = 0.5  # an offboard setpoint older than this is not flown (PX4)
 
@@ -104,6 +111,8 @@ class Autopilot:
         self._next_position_s = 0.0
         self._position_target: AttitudeTarget | None = None
         self._next_battery_s = 0.0
+        self._health: Health | None = None
+        self._next_health_s = 0.0
 
     # --- sensing ----------------------------------------------------------------------------
     def sense(self, readings: SensorReadings) -> None:
@@ -241,7 +250,12 @@ class Autopilot:
         """One autopilot cycle: commander, navigator, loops, allocation; rotor commands out."""
         self.time_s = time_s
         estimate = self.last_estimate = self.estimate
-        health = self.health(time_s)
+        if self._health is None or time_s >= self._next_health_s:
+            # PX4's commander runs its health and arming checks at 10 Hz (Commander.cpp);
+            # commands still see fresh health (``command``).
+            self._health = self.health(time_s)
+            self._next_health_s = time_s + HEALTH_PERIOD_S - 1e-9
+        health = self._health
         c = self.commander
         c.update(time_s, self.land_detector.landed, health)
         if c.armed and (c.mode is not self._flying_mode or not self._was_armed):
@@ -330,6 +344,22 @@ class Autopilot:
         setpoint = self.navigator.update(time_s, estimate)
         self._position_target = self.position_loop.update(estimate, setpoint, POSITION_PERIOD_S)
         return self._position_target
+
+    @property
+    def mission_state(self) -> int:
+        """MISSION_CURRENT.mission_state (MISSION_STATE) as PX4 derives it from the mission
+        and the navigator (mavlink_mission.cpp send_mission_current): 1 no mission, 5 the
+        stored mission flown to its end, 3 flying it, 4 left before its end, 2 not started."""
+        items = self.mission.items
+        if not items:
+            return MISSION_STATE_NO_MISSION
+        navigator = self.navigator
+        flown = navigator.mission_items == items  # the navigator ran this very mission
+        if flown and navigator.mission_finished:
+            return MISSION_STATE_COMPLETE
+        if navigator.mode is nav.NavMode.MISSION:
+            return MISSION_STATE_ACTIVE
+        return MISSION_STATE_PAUSED if flown else MISSION_STATE_NOT_STARTED
 
     def pop_events(self) -> list[Event]:
         return self.commander.pop_events()

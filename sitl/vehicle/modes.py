@@ -72,7 +72,11 @@ class FlightMode(Enum):
         return _PX4_NAMES[self]
 
     def base_mode(self, armed: bool) -> int:
-        """HEARTBEAT.base_mode as PX4 sets it for this mode on a multicopter."""
+        """HEARTBEAT.base_mode as PX4 sets it for this mode on a multicopter (from a table
+        built once: the snapshot asks for it at the telemetry rate)."""
+        return _BASE_MODES[self, bool(armed)]
+
+    def _base_mode_flags(self, armed: bool) -> int:
         flags = MavModeFlag.CUSTOM_MODE_ENABLED
         if armed:
             flags |= MavModeFlag.SAFETY_ARMED
@@ -144,3 +148,4 @@ _PX4_NAMES = {
 _BY_NAME = {name: mode for mode, name in _PX4_NAMES.items()}
 _BY_MAIN = {m.main_mode: m for m in FlightMode if m.main_mode != MAIN_AUTO}
 _AUTO_BY_SUB = {m.sub_mode: m for m in FlightMode if m.main_mode == MAIN_AUTO}
+_BASE_MODES = {(m, armed): m._base_mode_flags(armed) for m in FlightMode for armed in (False, True)}

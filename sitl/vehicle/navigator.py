@@ -621,6 +621,11 @@ class Navigator:
         return self._mission_done
 
     @property
+    def mission_items(self) -> tuple[mi.MissionItem, ...]:
+        """The items of the mission last started (empty before any)."""
+        return self._items
+
+    @property
     def cruise_speed_mps(self) -> float:
         """The horizontal speed legs are flown at now (mission DO_CHANGE_SPEED or cruise)."""
         if self.mode is NavMode.MISSION and self._mission_speed_mps is not None:
@@ -768,12 +773,14 @@ class Navigator:
 
     def _accept_estimate(self, estimate: VehicleState) -> VehicleState | None:
         try:
-            ok = (
-                np.isfinite(estimate.pos_ned_m).all()
-                and np.isfinite(estimate.vel_ned_mps).all()
-                and np.isfinite(estimate.q_frd_to_ned).all()
-                and float(np.linalg.norm(estimate.q_frd_to_ned)) > 0.5
+            q = np.asarray(estimate.q_frd_to_ned, dtype=float)
+            # One sum per vector: finite iff every entry is (short of overflow at 1e308).
+            total = float(
+                np.add.reduce(np.asarray(estimate.pos_ned_m, dtype=float))
+                + np.add.reduce(np.asarray(estimate.vel_ned_mps, dtype=float))
             )
+            q_norm2 = float(np.dot(q, q))
+            ok = math.isfinite(total) and math.isfinite(q_norm2) and q_norm2 > 0.25
         except (AttributeError, TypeError, ValueError):
             ok = False
         if ok:
@@ -897,18 +904,13 @@ class Navigator:
         else:
             pos, vel, acc, jerk = self._motion_state(time_s)
         yaw, yaw_rate, _ = self._yaw.sample(time_s)
-        setpoint = Setpoint(
-            np.asarray(pos, dtype=float),
-            np.asarray(vel, dtype=float),
-            np.asarray(acc, dtype=float),
-            np.asarray(jerk, dtype=float),
-            math.remainder(yaw, 2 * math.pi),
-            yaw_rate,
-        )
-        finite = all(
-            np.isfinite(v).all()
-            for v in (setpoint.pos_ned_m, setpoint.vel_ned_mps, setpoint.acc_ned_mps2)
-        ) and (np.isfinite(setpoint.jerk_ned_mps3).all() and math.isfinite(yaw + yaw_rate))
+        pos, vel = np.asarray(pos, dtype=float), np.asarray(vel, dtype=float)
+        acc, jerk = np.asarray(acc, dtype=float), np.asarray(jerk, dtype=float)
+        setpoint = Setpoint(pos, vel, acc, jerk, math.remainder(yaw, 2 * math.pi), yaw_rate)
+        # One sum: finite iff every component is (a sum of finite values overflows only
+        # beyond 1e308, far outside any setpoint).
+        add = np.add.reduce
+        finite = math.isfinite(float(add(pos) + add(vel) + add(acc) + add(jerk)) + yaw + yaw_rate)
         if not finite:
             if self._last_setpoint is not None:
                 return self._last_setpoint

@@ -218,6 +218,7 @@ class Simulator:
             airspeed_mps=airspeed,
             mission_seq=mission.current_seq,
             mission_total=len(mission.items),
+            mission_state=ap.mission_state,
             gps=ap.latest.gps,
             imu=ap.latest.imu,
             baro=ap.latest.baro,
