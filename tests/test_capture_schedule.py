@@ -38,3 +38,53 @@ def test_interval_mode_counts_drops_missed_shots_and_stops() -> None:
     assert len(schedule.update(3.0, at(0.0))) == 1  # a long gap gives one shot, not six
     schedule.stop_interval()
     assert schedule.update(9.0, at(0.0)) == [] and schedule.image_index == 5
+
+
+class _Recorder:
+    """Stands in for the camera payload: remembers when it was asked to shoot."""
+
+    frames_dir = None
+
+    def __init__(self) -> None:
+        self.shots: list[float] = []
+
+    def capture(self, time_s, estimate, truth) -> int:
+        self.shots.append(time_s)
+        return len(self.shots) - 1
+
+    def completed(self):
+        return []
+
+    def failed(self):
+        return []
+
+
+def test_commands_run_the_camera_in_offboard_as_in_a_mission() -> None:
+    from flightstack.frames import quat_from_euler
+    from sitl.vehicle.modes import FlightMode
+    from sitl.vehicle.simulator import Simulator, SimulatorConfig
+
+    camera = _Recorder()
+    sim = Simulator(SimulatorConfig(seed=2), camera)  # type: ignore[arg-type]
+    ap = sim.autopilot
+    while ap.commander.arming_failures(ap.health(sim.time_s), sim.time_s):
+        sim.cycle()
+    hover = sim.airframe.weight_n / sim.airframe.max_thrust_n
+
+    def fly(seconds: float) -> None:
+        for _ in range(round(seconds / sim.control_dt_s)):
+            ap.offboard_attitude(quat_from_euler(0.0, 0.0, 0.0), hover, np.zeros(3), sim.time_s)
+            sim.cycle()
+
+    fly(0.3)
+    assert ap.command(400, (1.0,), sim.time_s).name == "ACCEPTED"
+    main, sub = FlightMode.OFFBOARD.value
+    assert ap.command(176, (1.0, float(main), float(sub)), sim.time_s).name == "ACCEPTED"
+    fly(0.5)
+    assert ap.commander.mode is FlightMode.OFFBOARD
+    start = sim.time_s
+    assert ap.command(2000, (0.0, 0.5, 3.0), sim.time_s).name == "ACCEPTED"
+    fly(3.0)
+    assert np.allclose(np.diff(camera.shots), 0.5, atol=0.01) and len(camera.shots) == 3
+    assert camera.shots[0] - start < 0.01
+    assert ap.command(206, (math.nan,), sim.time_s).name == "DENIED"

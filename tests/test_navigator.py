@@ -394,7 +394,7 @@ def test_camera_triggers_every_trigger_distance_along_a_leg():
     assert north[0] == pytest.approx(0.0, abs=0.02)  # param3 = 1: one shot at once
     assert np.diff(north) == pytest.approx(spacing, abs=0.05)
     assert all(s.source == "distance" for s in shots)
-    assert nav.trigger_distance_m == 0.0  # stopped: nothing on the way back
+    assert nav.camera.trigger_distance_m == 0.0  # stopped: nothing on the way back
     assert north.max() <= length
 
 
@@ -535,7 +535,7 @@ def test_non_finite_params_fall_back_to_defaults():
     t_waypoint = flight.when(lambda e: isinstance(e, ItemReached) and e.seq == 1)
     at_waypoint = flight.estimates[flight.times.index(t_waypoint)]
     assert at_waypoint.pos_ned_m[2] == pytest.approx(-2.5)  # NaN altitude keeps the current one
-    assert nav.cruise_speed_mps == 5.0 and nav.trigger_distance_m == 0.0
+    assert nav.cruise_speed_mps == 5.0 and nav.camera.trigger_distance_m == 0.0
 
 
 def test_setpoints_stay_finite_with_bad_estimates_and_times():

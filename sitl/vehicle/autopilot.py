@@ -27,6 +27,7 @@ from flightstack.reference import Setpoint
 from flightstack.state import VehicleState
 from sitl.vehicle import navigator as nav
 from sitl.vehicle.battery import Battery
+from sitl.vehicle.capture_schedule import CaptureSchedule
 from sitl.vehicle.commander import Commander, CommandResult, Event, Health, Severity
 from sitl.vehicle.land_detector import LandDetector, LandState
 from sitl.vehicle.mission_store import MissionStore
@@ -40,8 +41,11 @@ CMD_NAV_TAKEOFF = 22
 CMD_DO_SET_MODE = 176
 CMD_DO_REPOSITION = 192
 CMD_DO_CHANGE_SPEED = 178
+CMD_DO_SET_CAM_TRIGG_DIST = 206
 CMD_DO_SET_MISSION_CURRENT = 224
 CMD_MISSION_START = 300
+CMD_IMAGE_START_CAPTURE = 2000
+CMD_IMAGE_STOP_CAPTURE = 2001
 CMD_COMPONENT_ARM_DISARM = 400
 # MISSION_STATE (common.xml), MISSION_CURRENT.mission_state.
 MISSION_STATE_NO_MISSION = 1
@@ -85,9 +89,11 @@ class Autopilot:
             self.params, hover_thrust=airframe.weight_n / airframe.max_thrust_n
         )
         self.battery = Battery(self.params)
+        self.camera = CaptureSchedule()
         self.navigator = nav.Navigator(
             nav.NavigatorConfig.from_params({k: float(v) for k, v in self.params.values().items()}),
             home,
+            self.camera,
         )
         self.ekf = Ekf(home, field_ned_ga)
         self.mission = MissionStore()
@@ -178,6 +184,15 @@ class Autopilot:
                 return CommandResult.DENIED
             valid = bool(self.mission.items)
             return c.request_mode(FlightMode.AUTO_MISSION, time_s, health, mission_valid=valid)
+        if command == CMD_DO_SET_CAM_TRIGG_DIST:  # PX4's camera_trigger: any mode
+            ok = self.camera.set_distance(p[0], p[2], time_s, self.last_estimate)
+            return CommandResult.ACCEPTED if ok else CommandResult.DENIED
+        if command == CMD_IMAGE_START_CAPTURE:
+            self.camera.start_interval(p[1], p[2], time_s)
+            return CommandResult.ACCEPTED
+        if command == CMD_IMAGE_STOP_CAPTURE:
+            self.camera.stop_interval()
+            return CommandResult.ACCEPTED
         if command == CMD_DO_SET_MISSION_CURRENT:
             if not (math.isfinite(p[0]) and self.mission.set_current(int(p[0]))):
                 return CommandResult.DENIED
@@ -285,6 +300,9 @@ class Autopilot:
         if time_s >= self._next_battery_s:
             self._next_battery_s = time_s + BATTERY_PERIOD_S
             self.battery.update(time_s, command, self.airframe)
+        navigator_flies = c.armed and c.mode is not FlightMode.OFFBOARD
+        if not navigator_flies:  # the navigator runs the camera only while it flies
+            self.camera_triggers.extend(self.camera.update(time_s, estimate))
         for event in self.navigator.pop_events():
             self.nav_events.append(event)
             if isinstance(event, nav.CameraTrigger):

@@ -33,10 +33,9 @@ What follows PX4 (src/modules/navigator and flight_mode_manager/tasks/Auto):
 - DO_CHANGE_SPEED (navigator_main.cpp): param2 > 0 sets the mission cruise speed (capped at
   MPC_XY_VEL_MAX), -2 restores MPC_XY_CRUISE, -1 / NaN change nothing. Return and the other
   modes fly MPC_XY_CRUISE (``Navigator::get_cruising_speed`` outside missions).
-- Camera (camera_trigger.cpp distance mode, MAVLink camera protocol): DO_SET_CAM_TRIGG_DIST
-  param1 metres (0 stops), param3 = 1 shoots once at once; a shot whenever the vehicle is
-  that far (horizontally) from the last shot. IMAGE_START_CAPTURE param2 interval s, param3
-  count (0: until IMAGE_STOP_CAPTURE); the first image is taken at once.
+- Camera: DO_SET_CAM_TRIGG_DIST, IMAGE_START_CAPTURE and IMAGE_STOP_CAPTURE items set the
+  vehicle's ``CaptureSchedule`` (capture_schedule.py), which the navigator runs while it
+  flies; the autopilot runs it in the other modes, and takes the same commands directly.
 
 Setpoints are smooth: straight legs follow a jerk-limited S-curve (minimum-jerk velocity
 ramps, cruise, ramps) within the horizontal/vertical speed, acceleration (MPC_ACC_HOR,
@@ -59,6 +58,7 @@ from flightstack.geodetic import Home, geodetic_to_ned
 from flightstack.reference import Setpoint
 from flightstack.state import VehicleState
 from sitl.vehicle import mission_items as mi
+from sitl.vehicle.capture_schedule import CameraTrigger, CaptureSchedule
 
 # ---------------------------------------------------------------------------------------------
 # Parameters
@@ -239,16 +239,6 @@ class ItemSkipped:
     command: int
     reason: str
     time_s: float
-
-
-@dataclass(frozen=True)
-class CameraTrigger:
-    """Take a picture now (CAMERA_TRIGGER / CAMERA_IMAGE_CAPTURED): ``index`` counts from 0."""
-
-    time_s: float
-    pos_ned_m: tuple[float, float, float]
-    index: int
-    source: str  # "distance" (DO_SET_CAM_TRIGG_DIST) or "interval" (IMAGE_START_CAPTURE)
 
 
 @dataclass(frozen=True)
@@ -572,7 +562,9 @@ class Navigator:
     Positions are NED metres around ``home``; heights are above home (the ground at home).
     """
 
-    def __init__(self, config: NavigatorConfig, home: Home) -> None:
+    def __init__(
+        self, config: NavigatorConfig, home: Home, camera: CaptureSchedule | None = None
+    ) -> None:
         self.config = config
         self.home = home
         self.mode = NavMode.IDLE
@@ -601,13 +593,7 @@ class Navigator:
         self._rtl_height_m = 0.0
         self._phase_target: np.ndarray | None = None
         self._phase_start_s = 0.0
-        # Camera
-        self.trigger_distance_m = 0.0
-        self._last_shot_ne: np.ndarray | None = None
-        self.capture_interval_s = 0.0
-        self._captures_left: int | None = None  # None: no interval capture running
-        self._next_capture_s = 0.0
-        self._image_index = 0
+        self.camera = camera if camera is not None else CaptureSchedule()
 
     # ----- queries -----------------------------------------------------------------------
 
@@ -766,7 +752,7 @@ class Navigator:
             elif self.mode is NavMode.RTL:
                 self._update_rtl(time_s, est)
             self._update_landing(time_s, est)
-            self._update_camera(time_s, est)
+            self._events.extend(self.camera.update(time_s, est))
         return self._output(time_s, est)
 
     # ----- internals: motion -------------------------------------------------------------
@@ -977,7 +963,7 @@ class Navigator:
         self.wants_disarm = True
         pos = np.asarray(est.pos_ned_m, dtype=float)
         self._events.append(Landed(time_s, (float(pos[0]), float(pos[1]), float(pos[2]))))
-        self._stop_camera()
+        self.camera.stop()
         if self.mode is NavMode.RTL:
             self.rtl_phase = RtlPhase.DONE
         elif self.mode is NavMode.MISSION and self._run is not None:
@@ -1176,30 +1162,11 @@ class Navigator:
             elif math.isfinite(speed) and round(speed) == -2:
                 self._mission_speed_mps = None
         elif item.command == mi.DO_SET_CAM_TRIGG_DIST:
-            distance = item.param1
-            if not math.isfinite(distance):
-                return
-            self.trigger_distance_m = max(distance, 0.0)
-            self._last_shot_ne = None
-            est = self._last_estimate
-            if self.trigger_distance_m > 0.0 and est is not None:
-                self._last_shot_ne = np.asarray(est.pos_ned_m[:2], dtype=float).copy()
-                if _finite(item.param3, 0.0) == 1.0:
-                    self._shoot(time_s, est, "distance")
+            self.camera.set_distance(item.param1, item.param3, time_s, self._last_estimate)
         elif item.command == mi.IMAGE_START_CAPTURE:
-            interval = max(_finite(item.param2, 0.0), 0.0)
-            count = max(int(min(_finite(item.param3, 0.0), 1e9)), 0)
-            self.capture_interval_s = interval
-            if interval <= 0.0:
-                self._captures_left = 1  # a single image
-            elif count == 0:
-                self._captures_left = -1  # until IMAGE_STOP_CAPTURE
-            else:
-                self._captures_left = count
-            self._next_capture_s = time_s
+            self.camera.start_interval(item.param2, item.param3, time_s)
         elif item.command == mi.IMAGE_STOP_CAPTURE:
-            self._captures_left = None
-            self.capture_interval_s = 0.0
+            self.camera.stop_interval()
 
     def _update_mission(self, time_s: float, est: VehicleState) -> None:
         run = self._run
@@ -1251,41 +1218,6 @@ class Navigator:
         self._events.append(MissionFinished(time_s))
         if self._descent is None and not self._descend_when_stopped:
             self._go(time_s, [])  # hold at the end (PX4 loiters after the last item)
-
-    # ----- camera ------------------------------------------------------------------------
-
-    def _shoot(self, time_s: float, est: VehicleState, source: str) -> None:
-        pos = np.asarray(est.pos_ned_m, dtype=float)
-        self._events.append(
-            CameraTrigger(
-                time_s, (float(pos[0]), float(pos[1]), float(pos[2])), self._image_index, source
-            )
-        )
-        self._image_index += 1
-
-    def _stop_camera(self) -> None:
-        self.trigger_distance_m = 0.0
-        self._last_shot_ne = None
-        self._captures_left = None
-        self.capture_interval_s = 0.0
-
-    def _update_camera(self, time_s: float, est: VehicleState) -> None:
-        if self.trigger_distance_m > 0.0:
-            here = np.asarray(est.pos_ned_m[:2], dtype=float)
-            if self._last_shot_ne is None:
-                self._last_shot_ne = here.copy()
-            elif float(np.linalg.norm(here - self._last_shot_ne)) >= self.trigger_distance_m:
-                self._shoot(time_s, est, "distance")
-                self._last_shot_ne = here.copy()
-        if self._captures_left is not None and time_s >= self._next_capture_s:
-            self._shoot(time_s, est, "interval")
-            if self._captures_left > 0:
-                self._captures_left -= 1
-                if self._captures_left == 0:
-                    self._captures_left = None
-            self._next_capture_s += self.capture_interval_s
-            if self._next_capture_s <= time_s:  # missed shots are dropped, not bunched
-                self._next_capture_s = time_s + self.capture_interval_s
 
 
 __all__ = [
