@@ -1,0 +1,328 @@
+"""Train the locust CNN the way thesis §5.5.4 does, reproducibly.
+
+Thesis §5.5.2–5.5.4: 128×128 RGB, an 80:20 train/validation split, Adam at 1e-3,
+cross-entropy, 10 epochs, a loss curve and a confusion matrix. Here every random choice
+is seeded (split, initialisation, batch order, augmentation), torch runs deterministic
+kernels on a fixed number of threads, and the data come from the SITL renderer (or any
+arrays), so the same command rebuilds the same weights. Unlike the thesis we augment
+with the eight flips/rotations of the square: aerial tiles have no preferred orientation.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+from matplotlib.figure import Figure
+from torch import nn
+from tqdm import tqdm
+
+from mission.classifier import Classifier, WeightsMetadata, save_weights, tiles_to_tensor
+from mission.cnn import INPUT_PX, CnnError, build_model
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Hyper-parameters; the defaults are the shipped weights' (thesis §5.5.4 where it says)."""
+
+    architecture: str = "thesis_cnn"
+    epochs: int = 10
+    batch_size: int = 32
+    learning_rate: float = 1e-3
+    validation_fraction: float = 0.2
+    torch_seed: int = 0
+    split_seed: int = 0
+    augment: bool = True
+    threads: int = 2
+    #: Share of training tiles passed through JPEG (quality 75–95) once, before training:
+    #: the survey camera writes JPEGs (quality 92), whose 8×8 block edges a network trained
+    #: on raw renders alone reads as insects (measured: most tiles of JPEG frames positive).
+    jpeg_fraction: float = 0.75
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.batch_size < 1 or self.threads < 1:
+            raise CnnError("epochs, batch_size and threads must be >= 1")
+        if not 0.0 < self.validation_fraction < 1.0:
+            raise CnnError(f"validation_fraction must be in (0, 1), got {self.validation_fraction}")
+        if not (math.isfinite(self.learning_rate) and self.learning_rate > 0.0):
+            raise CnnError(f"learning_rate must be > 0, got {self.learning_rate}")
+
+
+@dataclass
+class EpochRecord:
+    epoch: int
+    train_loss: float
+    val_loss: float
+    val_accuracy: float
+
+
+@dataclass
+class TrainResult:
+    model: nn.Module
+    mean_rgb: tuple[float, float, float]
+    std_rgb: tuple[float, float, float]
+    history: list[EpochRecord] = field(default_factory=list)
+    #: rows: true class (0 no locust, 1 locust); columns: predicted class.
+    confusion: np.ndarray = field(default_factory=lambda: np.zeros((2, 2), dtype=np.int64))
+    val_probs: np.ndarray = field(default_factory=lambda: np.empty(0))
+    val_labels: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=np.int64))
+
+    def metrics(self) -> dict[str, Any]:
+        return confusion_metrics(self.confusion)
+
+
+def confusion_metrics(confusion: np.ndarray) -> dict[str, Any]:
+    """Accuracy, false-positive and false-negative rates of a 2×2 confusion matrix."""
+    tn, fp, fn, tp = (int(v) for v in confusion.ravel())
+    total = tn + fp + fn + tp
+    return {
+        "accuracy": (tn + tp) / total if total else float("nan"),
+        "fp_rate": fp / (tn + fp) if tn + fp else float("nan"),
+        "fn_rate": fn / (fn + tp) if fn + tp else float("nan"),
+        "confusion": [[tn, fp], [fn, tp]],
+        "count": total,
+    }
+
+
+def check_dataset(images: Any, labels: Any) -> None:
+    if not isinstance(images, np.ndarray) or images.dtype != np.uint8:
+        raise CnnError("training images: expected a uint8 numpy array")
+    if images.ndim != 4 or images.shape[1:] != (INPUT_PX, INPUT_PX, 3):
+        raise CnnError(
+            f"training images: expected (N, {INPUT_PX}, {INPUT_PX}, 3), got {images.shape}"
+        )
+    labels = np.asarray(labels)
+    if labels.shape != (len(images),) or not np.isin(labels, (0, 1)).all():
+        raise CnnError("training labels: expected one label in {0, 1} per image")
+    if len(np.unique(labels)) < 2:
+        raise CnnError("training labels: both classes must be present")
+
+
+def split_indices(
+    count: int, validation_fraction: float, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """A seeded random (train, validation) split of ``range(count)`` (thesis §5.5.2: 80:20)."""
+    order = np.random.default_rng(seed).permutation(count)
+    n_val = max(1, round(count * validation_fraction))
+    return np.sort(order[n_val:]), np.sort(order[:n_val])
+
+
+def jpeg_round_trip(
+    images: np.ndarray,
+    fraction: float,
+    rng: np.random.Generator,
+    quality: tuple[int, int] = (75, 95),
+) -> np.ndarray:
+    """A copy of ``images`` with ``fraction`` of them JPEG-encoded and decoded (seeded)."""
+    out = images.copy()
+    for k in np.flatnonzero(rng.uniform(size=len(images)) < fraction):
+        q = int(rng.integers(quality[0], quality[1] + 1))
+        ok, buf = cv2.imencode(".jpg", images[k][:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, q])
+        decoded = cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else None
+        if decoded is not None:
+            out[k] = decoded[:, :, ::-1]
+    return out
+
+
+def _augment(x: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    """One of the eight symmetries of the square per batch (seeded)."""
+    k = int(torch.randint(0, 4, (1,), generator=generator))
+    flip = bool(torch.randint(0, 2, (1,), generator=generator))
+    x = torch.rot90(x, k, dims=(2, 3))
+    return torch.flip(x, dims=(3,)) if flip else x
+
+
+def _evaluate(
+    model: nn.Module, x_all: np.ndarray, y_all: np.ndarray, mean: Any, std: Any, batch: int
+) -> tuple[float, np.ndarray]:
+    model.eval()
+    losses = []
+    probs = []
+    with torch.inference_mode():
+        for start in range(0, len(x_all), batch):
+            x = tiles_to_tensor(x_all[start : start + batch], mean, std)
+            y = torch.from_numpy(y_all[start : start + batch])
+            logits = model(x)
+            losses.append(float(nn.functional.cross_entropy(logits, y, reduction="sum")))
+            probs.append(torch.softmax(logits, 1)[:, 1].double().numpy())
+    return sum(losses) / len(x_all), np.concatenate(probs)
+
+
+def train(
+    images: np.ndarray,
+    labels: np.ndarray,
+    config: TrainConfig = TrainConfig(),
+    progress: bool = True,
+    on_epoch: Callable[[EpochRecord], None] | None = None,
+) -> TrainResult:
+    """Train a fresh network on uint8 tiles (N, 128, 128, 3) and labels (N,) in {0, 1}."""
+    check_dataset(images, labels)
+    labels = np.asarray(labels, dtype=np.int64)
+    train_idx, val_idx = split_indices(len(images), config.validation_fraction, config.split_seed)
+    x_train, y_train = images[train_idx], labels[train_idx]
+    if config.jpeg_fraction > 0.0:
+        rng = np.random.default_rng([config.split_seed, 0x1BE6])
+        x_train = jpeg_round_trip(x_train, config.jpeg_fraction, rng)
+    x_val, y_val = images[val_idx], labels[val_idx]
+    mean = tuple(float(v) for v in x_train.reshape(-1, 3).mean(0) / 255.0)
+    std = tuple(float(v) for v in x_train.reshape(-1, 3).std(0) / 255.0 + 1e-3)
+
+    previous_threads = torch.get_num_threads()
+    previous_deterministic = torch.are_deterministic_algorithms_enabled()
+    torch.set_num_threads(config.threads)
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    try:
+        torch.manual_seed(config.torch_seed)
+        generator = torch.Generator().manual_seed(config.torch_seed)
+        model = build_model(config.architecture)
+        optimiser = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
+        result = TrainResult(model, mean, std)  # type: ignore[arg-type]
+        for epoch in range(1, config.epochs + 1):
+            model.train()
+            order = torch.randperm(len(x_train), generator=generator).numpy()
+            total, seen = 0.0, 0
+            batches = range(0, len(order), config.batch_size)
+            bar = tqdm(
+                batches,
+                desc=f"epoch {epoch}/{config.epochs}",
+                disable=not progress,
+                unit="batch",
+                leave=False,
+            )
+            for start in bar:
+                idx = order[start : start + config.batch_size]
+                x = tiles_to_tensor(x_train[idx], mean, std)
+                if config.augment:
+                    x = _augment(x, generator)
+                y = torch.from_numpy(y_train[idx])
+                optimiser.zero_grad()
+                loss = nn.functional.cross_entropy(model(x), y)
+                loss.backward()
+                optimiser.step()
+                total += float(loss.detach()) * len(idx)
+                seen += len(idx)
+                bar.set_postfix(loss=f"{total / seen:.4f}")
+            val_loss, val_probs = _evaluate(model, x_val, y_val, mean, std, 64)
+            record = EpochRecord(
+                epoch, total / seen, val_loss, float(((val_probs >= 0.5) == y_val).mean())
+            )
+            result.history.append(record)
+            if on_epoch is not None:
+                on_epoch(record)
+        result.val_probs = val_probs
+        result.val_labels = y_val
+        result.confusion = confusion_matrix(y_val, val_probs >= 0.5)
+    finally:
+        torch.set_num_threads(previous_threads)
+        torch.use_deterministic_algorithms(previous_deterministic)
+    model.eval()
+    return result
+
+
+def confusion_matrix(labels: np.ndarray, predicted: np.ndarray) -> np.ndarray:
+    """2×2 counts, rows true class, columns predicted class."""
+    out = np.zeros((2, 2), dtype=np.int64)
+    np.add.at(out, (np.asarray(labels, dtype=np.int64), np.asarray(predicted, dtype=np.int64)), 1)
+    return out
+
+
+def fp16_effect(result: TrainResult, x_val: np.ndarray) -> dict[str, float]:
+    """How much float16 storage changes validation predictions (max |Δp|, flipped share)."""
+    half = build_model_like(result.model)
+    half.load_state_dict({k: v.half().float() for k, v in result.model.state_dict().items()})
+    meta = WeightsMetadata("", INPUT_PX, result.mean_rgb, result.std_rgb, "float16", "")
+    full = Classifier(result.model, meta, "<float32>").predict_tiles(x_val)
+    rounded = Classifier(half, meta, "<float16>").predict_tiles(x_val)
+    return {
+        "max_abs_prob_change": float(np.max(np.abs(full - rounded))) if len(full) else 0.0,
+        "flipped_fraction": float(np.mean((full >= 0.5) != (rounded >= 0.5))) if len(full) else 0.0,
+    }
+
+
+def build_model_like(model: nn.Module) -> nn.Module:
+    clone = type(model)()
+    clone.eval()
+    return clone
+
+
+def choose_threshold(probs: np.ndarray, labels: np.ndarray, max_fp_rate: float = 0.01) -> float:
+    """The lowest threshold in 0.50, 0.55, … 0.95 whose false-positive rate is ≤ ``max_fp_rate``."""
+    negatives = probs[np.asarray(labels) == 0]
+    for threshold in np.arange(0.5, 0.951, 0.05):
+        if negatives.size == 0 or np.mean(negatives >= threshold) <= max_fp_rate:
+            return round(float(threshold), 2)
+    return 0.95
+
+
+def save_result(
+    result: TrainResult,
+    weights_path: Path,
+    config: TrainConfig,
+    data: dict[str, Any],
+    x_val: np.ndarray,
+) -> WeightsMetadata:
+    """Weights (float16 if that flips no validation decision) with metadata."""
+    effect = fp16_effect(result, x_val)
+    storage = "float16" if effect["flipped_fraction"] == 0.0 else "float32"
+    validation = result.metrics()
+    validation["fp16_storage_effect"] = effect
+    validation["history"] = [asdict(h) for h in result.history]
+    threshold = choose_threshold(result.val_probs, result.val_labels)
+    validation["at_decision_threshold"] = confusion_metrics(
+        confusion_matrix(result.val_labels, result.val_probs >= threshold)
+    )
+    training = {"config": asdict(config), "data": data, "torch_version": torch.__version__}
+    return save_weights(
+        result.model,
+        weights_path,
+        architecture=config.architecture,
+        mean_rgb=result.mean_rgb,
+        std_rgb=result.std_rgb,
+        training=training,
+        validation=validation,
+        storage_dtype=storage,
+        decision_threshold=threshold,
+    )
+
+
+def plot_loss_curve(history: list[EpochRecord], path: Path) -> None:
+    """Training and validation loss per epoch (thesis Figure 5.20)."""
+    fig = Figure(figsize=(6, 4), dpi=100)
+    ax = fig.add_subplot()
+    epochs = [h.epoch for h in history]
+    ax.plot(epochs, [h.train_loss for h in history], "o-", label="training")
+    ax.plot(epochs, [h.val_loss for h in history], "s-", label="validation")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("cross-entropy loss")
+    ax.set_yscale("log")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    ax.set_title("Locust CNN training loss")
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def plot_confusion(confusion: np.ndarray, path: Path) -> None:
+    """The validation confusion matrix (thesis Figure 5.21)."""
+    fig = Figure(figsize=(4.5, 4), dpi=100)
+    ax = fig.add_subplot()
+    ax.imshow(confusion, cmap="Blues")
+    names = ["no locust", "locust"]
+    ax.set_xticks([0, 1], names)
+    ax.set_yticks([0, 1], names)
+    ax.set_xlabel("predicted")
+    ax.set_ylabel("true")
+    peak = confusion.max() if confusion.size else 0
+    for (i, j), value in np.ndenumerate(confusion):
+        colour = "white" if value > peak / 2 else "black"
+        ax.text(j, i, str(value), ha="center", va="center", color=colour, fontsize=14)
+    metrics = confusion_metrics(confusion)
+    ax.set_title(f"Validation: accuracy {100 * metrics['accuracy']:.1f} %")
+    fig.tight_layout()
+    fig.savefig(path)

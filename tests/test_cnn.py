@@ -1,0 +1,140 @@
+"""The thesis CNN (§5.5.3) and its training loop (§5.5.4)."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from mission.classifier import Classifier
+from mission.cnn import (
+    INPUT_PX,
+    CnnError,
+    ThesisCNN,
+    WeightsError,
+    build_model,
+    multiply_adds_per_tile,
+)
+from mission.training import (
+    TrainConfig,
+    confusion_matrix,
+    confusion_metrics,
+    plot_confusion,
+    plot_loss_curve,
+    save_result,
+    split_indices,
+    train,
+)
+
+
+def toy_tiles(count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Sand-coloured noise; positives carry a few dark elongated 'insects'."""
+    rng = np.random.default_rng(seed)
+    images = rng.normal((200, 170, 120), 8, (count, INPUT_PX, INPUT_PX, 3))
+    labels = np.arange(count) % 2
+    for k in np.flatnonzero(labels):
+        for _ in range(40):
+            v, u = rng.integers(4, INPUT_PX - 12, 2)
+            images[k, v : v + 3, u : u + 9] = (90, 40, 50)
+    return np.clip(images, 0, 255).astype(np.uint8), labels
+
+
+def test_layers_are_the_thesis_ones():
+    model = ThesisCNN()
+    assert (model.conv1.in_channels, model.conv1.out_channels) == (3, 16)
+    assert (model.conv2.in_channels, model.conv2.out_channels) == (16, 32)
+    assert model.conv1.kernel_size == model.conv2.kernel_size == (3, 3)
+    assert model.conv1.padding == model.conv2.padding == (1, 1)
+    assert (model.fc1.in_features, model.fc1.out_features) == (32 * 32 * 32, 128)
+    assert (model.fc2.in_features, model.fc2.out_features) == (128, 2)
+    assert model(torch.zeros(3, 3, INPUT_PX, INPUT_PX)).shape == (3, 2)
+
+
+def test_multiply_adds_match_the_brief():
+    macs = multiply_adds_per_tile(ThesisCNN())
+    # "about 26 M multiply-adds per tile" are the two convolutions; the dense layer adds 4.2 M.
+    assert macs["conv1"] + macs["conv2"] == 128 * 128 * 16 * 27 + 64 * 64 * 32 * 144
+    assert 25.5e6 < macs["conv1"] + macs["conv2"] < 26.5e6
+    assert macs["fc1"] == 32768 * 128
+
+
+def test_pooling_before_relu_is_the_thesis_order():
+    torch.manual_seed(3)
+    model = ThesisCNN().eval()
+    x = torch.randn(4, 3, INPUT_PX, INPUT_PX)
+    with torch.no_grad():
+        h = torch.max_pool2d(torch.relu(model.conv1(x)), 2)
+        h = torch.max_pool2d(torch.relu(model.conv2(h)), 2)
+        reference = model.fc2(torch.relu(model.fc1(h.flatten(1))))
+        assert torch.allclose(model(x), reference, atol=1e-6)
+
+
+def test_unknown_architecture_is_refused():
+    with pytest.raises(WeightsError, match="unknown architecture 'resnet'"):
+        build_model("resnet")
+
+
+def test_split_is_seeded_disjoint_and_80_20():
+    train_idx, val_idx = split_indices(100, 0.2, seed=4)
+    assert len(val_idx) == 20 and len(train_idx) == 80
+    assert not set(train_idx) & set(val_idx)
+    assert np.array_equal(split_indices(100, 0.2, seed=4)[1], val_idx)
+    assert not np.array_equal(split_indices(100, 0.2, seed=5)[1], val_idx)
+
+
+def test_confusion_metrics():
+    cm = confusion_matrix(np.array([0, 0, 0, 1, 1]), np.array([0, 1, 0, 1, 0]))
+    assert cm.tolist() == [[2, 1], [1, 1]]
+    m = confusion_metrics(cm)
+    assert m["accuracy"] == pytest.approx(3 / 5)
+    assert m["fp_rate"] == pytest.approx(1 / 3)
+    assert m["fn_rate"] == pytest.approx(1 / 2)
+
+
+def test_training_is_deterministic_and_learns():
+    images, labels = toy_tiles(48)
+    config = TrainConfig(epochs=2, batch_size=8, jpeg_fraction=0.5)
+    a = train(images, labels, config, progress=False)
+    b = train(images, labels, config, progress=False)
+    for (name, ta), tb in zip(a.model.state_dict().items(), b.model.state_dict().values(),
+                              strict=True):  # fmt: skip
+        assert torch.equal(ta, tb), name
+    assert [h.train_loss for h in a.history] == [h.train_loss for h in b.history]
+    assert a.history[-1].train_loss < a.history[0].train_loss
+    assert a.history[-1].val_accuracy >= 0.8
+    assert a.confusion.sum() == round(0.2 * 48)
+
+
+def test_bad_training_data_is_refused():
+    images, labels = toy_tiles(8)
+    with pytest.raises(CnnError, match="uint8"):
+        train(images.astype(float), labels, progress=False)
+    with pytest.raises(CnnError, match="expected"):
+        train(images[:, :64], labels, progress=False)
+    with pytest.raises(CnnError, match="both classes"):
+        train(images, np.zeros(8, dtype=np.int64), progress=False)
+    with pytest.raises(CnnError, match="one label"):
+        train(images, labels[:5], progress=False)
+    with pytest.raises(CnnError, match="validation_fraction"):
+        TrainConfig(validation_fraction=1.0)
+
+
+def test_saved_weights_carry_metadata_and_reload(tmp_path):
+    images, labels = toy_tiles(24, seed=1)
+    config = TrainConfig(epochs=1, batch_size=16)
+    result = train(images, labels, config, progress=False)
+    _, val_idx = split_indices(24, config.validation_fraction, config.split_seed)
+    meta = save_result(result, tmp_path / "w.pt", config, {"seed": 77}, images[val_idx])
+    raw = json.loads((tmp_path / "w.json").read_text())
+    assert raw["architecture"] == "thesis_cnn" and raw["input_px"] == 128
+    assert raw["training"]["data"]["seed"] == 77
+    assert raw["training"]["config"]["learning_rate"] == 1e-3
+    assert set(raw["validation"]) >= {"accuracy", "fp_rate", "confusion", "fp16_storage_effect"}
+    loaded = Classifier.load(tmp_path / "w.pt")
+    assert loaded.metadata.storage_dtype == meta.storage_dtype
+    fresh = Classifier(result.model, loaded.metadata, "memory").predict_tiles(images)
+    assert np.abs(loaded.predict_tiles(images) - fresh).max() < 5e-3
+    plot_loss_curve(result.history, tmp_path / "loss.png")
+    plot_confusion(result.confusion, tmp_path / "cm.png")
+    for name in ("loss.png", "cm.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
