@@ -264,6 +264,10 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--rate", type=_positive, default=100.0, help="the flight's rate, Hz")
     report.add_argument("--json", action="store_true", help="end with one JSON line")
     report.set_defaults(run=_report)
+
+    from flightstack.survey.cli import add_parser as add_survey
+
+    add_survey(commands)
     return parser
 
 
