@@ -21,9 +21,7 @@ $(STAMP): pyproject.toml constraints.txt
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/python -m flightstack demo --out demo_out
-	$(BIN)/python -m sitl --plan mission/plans/demo.plan --autostart --speedup 0 \
-		--wind-mps 5 --wind-dir-deg 270 --turbulence light
+	$(BIN)/flightstack survey --out demo_out
 
 test: $(STAMP)
 	$(BIN)/ruff check .
