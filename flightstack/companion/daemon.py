@@ -24,6 +24,7 @@ from flightstack.airframe import AirframeError, load_airframe
 from flightstack.companion.errors import ConfigError, LinkError
 from flightstack.companion.jobs import TRAJECTORIES, JobParams, Waypoint, load_waypoints
 from flightstack.companion.link import VehicleLink, open_transport
+from flightstack.companion.loop import collector_paused
 from flightstack.companion.report import timing_metrics, tracking_metrics
 from flightstack.companion.supervisor import (
     DEFAULT_STREAMS,
@@ -232,7 +233,8 @@ def run_flight(
     if file is not None and prepared.waypoints is None:
         pilot.waypoint_loader = lambda home: load_waypoints(file, home)
     try:
-        return pilot.run()
+        with collector_paused():
+            return pilot.run()
     finally:
         link.close()
 
@@ -241,7 +243,6 @@ def apply_realtime_priority(priority: int, events: Any) -> None:
     """Run this process under SCHED_FIFO ``priority`` (reliability.md §4: a time-shared
     Python loop on a busy computer is late by whole scheduler slices; a real-time one is
     not). Refused (no CAP_SYS_NICE): logged, and the flight goes on at normal priority."""
-    import gc
     import os
 
     try:
@@ -249,7 +250,6 @@ def apply_realtime_priority(priority: int, events: Any) -> None:
     except (PermissionError, OSError) as exc:
         events("realtime_priority_refused", {"priority": priority, "error": str(exc)})
         return
-    gc.freeze()  # what exists now is never scanned again: shorter collector pauses
     events("realtime_priority", {"priority": priority})
 
 

@@ -15,8 +15,11 @@ period, gaps against COM_OF_LOSS_T).
 
 from __future__ import annotations
 
+import gc
 import math
 from collections import deque
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,6 +32,25 @@ from flightstack.reference import Setpoint
 from flightstack.state import VehicleState
 
 MIN_RATE_HZ = 100.0  # issue #5: setpoints at >= 100 Hz of vehicle time
+
+
+@contextmanager
+def collector_paused() -> Iterator[None]:
+    """Keep Python's cyclic garbage collector out of a flight: a full collection over a
+    flight's records stalls the 100 Hz loop for hundreds of milliseconds (measured: long
+    enough for the vehicle's offboard-loss failsafe). Reference counting still frees all
+    that is not cyclic. Re-entrant: only the outermost use switches the collector."""
+    if not gc.isenabled():
+        yield
+        return
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.enable()
+        gc.unfreeze()
 
 
 @dataclass

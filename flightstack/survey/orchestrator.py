@@ -16,7 +16,6 @@ where it is (it is a simulation), the report is still written.
 
 from __future__ import annotations
 
-import gc
 import json
 import signal
 import time
@@ -30,6 +29,7 @@ import numpy as np
 from flightstack.companion.errors import CompanionError, LinkError
 from flightstack.companion.jobs import JobParams, Waypoint, WaypointRoute
 from flightstack.companion.link import RESULT_NAMES, M, Message, VehicleLink, open_transport
+from flightstack.companion.loop import collector_paused
 from flightstack.companion.supervisor import FlightConfig, FlightResult, Pilot, StopRequest
 from flightstack.frames import yaw_of
 from flightstack.geodetic import Home, geodetic_to_ned
@@ -541,61 +541,56 @@ def run_survey(scenario: Scenario, progress: Progress, stop: StopRequest) -> Sur
         raise ScenarioError(f"cannot open the vehicle link {s.vehicle_url}: {exc}") from None
     link = VehicleLink(transport, system_id=245, component_id=191)
     vehicle: VehicleProcess | None = None
-    # The frames' detections pile up in this process; a full collection over them stalls
-    # the control loop for hundreds of milliseconds (measured: the vehicle's offboard-loss
-    # failsafe). Nothing here makes reference cycles worth collecting during a flight.
-    gc.collect()
-    gc.freeze()
-    gc.disable()
-    try:
-        mission.detector = DetectorProcess(
-            DetectorConfig(
-                out / "detections",
-                s.camera,
-                s.home,
-                s.weights,
-                confidence=s.inspection.confirm_confidence,
-            )
-        )
-        progress.message(f"survey: detector started (pid {mission.detector.pid})")
-        if s.connect is None:
-            area_file = write_area_geojson(area, out / "area.geojson")
-            frames = out / "frames"
-            command = sitl_command(s, area_file, frames, out / "vehicle")
-            vehicle = VehicleProcess.start(command, out / "vehicle" / "sitl.log")
-            outcome.vehicle_started = True
-            outcome.vehicle_log = vehicle.log_path
-            progress.message(f"survey: vehicle started (pid {vehicle.pid}, instance {s.instance})")
-        mission.vehicle = vehicle
-        progress.update(force=True, phase="loading the detector")
-        # The CNN's import and load compete for the CPU: done before the flight starts.
-        mission.detector.wait_ready(DETECTOR_START_S, lambda: stop.signal is not None)
-        if stop.signal is not None:
-            raise _Interrupted(f"{stop.signal} while the detector was loading")
-        if mission.detector.error or not mission.detector.info:
-            why = mission.detector.error or f"not ready within {DETECTOR_START_S:g} s"
-            raise ScenarioError(f"the detector could not start: {why}")
-        progress.update(force=True, phase="connecting")
-        _wait_heartbeat(link, vehicle, s.connect_timeout_s, stop, s.vehicle_url)
-        outcome.status = "connected"
-        _fly(outcome, mission, link, progress, stop)
-    except _Interrupted as exc:
-        outcome.interrupted = str(exc)
-        outcome.status = "interrupted before the flight"
-    except ScenarioError as exc:
-        outcome.error = str(exc)
-        outcome.status = "failed"
-    except KeyboardInterrupt:
-        outcome.interrupted = "second Ctrl-C: stopped at once"
-        outcome.status = "stopped"
-    finally:
+    # The frames' detections pile up in this process: no collector pauses in flight.
+    with collector_paused():
         try:
-            _shutdown(outcome, mission, link, vehicle, progress)
-        except KeyboardInterrupt:  # a Ctrl-C during the shutdown itself: finish it anyway
-            _shutdown(outcome, mission, link, vehicle, progress, hurry=True)
+            mission.detector = DetectorProcess(
+                DetectorConfig(
+                    out / "detections",
+                    s.camera,
+                    s.home,
+                    s.weights,
+                    confidence=s.inspection.confirm_confidence,
+                )
+            )
+            progress.message(f"survey: detector started (pid {mission.detector.pid})")
+            if s.connect is None:
+                area_file = write_area_geojson(area, out / "area.geojson")
+                frames = out / "frames"
+                command = sitl_command(s, area_file, frames, out / "vehicle")
+                vehicle = VehicleProcess.start(command, out / "vehicle" / "sitl.log")
+                outcome.vehicle_started = True
+                outcome.vehicle_log = vehicle.log_path
+                progress.message(
+                    f"survey: vehicle started (pid {vehicle.pid}, instance {s.instance})"
+                )
+            mission.vehicle = vehicle
+            progress.update(force=True, phase="loading the detector")
+            # The CNN's import and load compete for the CPU: done before the flight starts.
+            mission.detector.wait_ready(DETECTOR_START_S, lambda: stop.signal is not None)
+            if stop.signal is not None:
+                raise _Interrupted(f"{stop.signal} while the detector was loading")
+            if mission.detector.error or not mission.detector.info:
+                why = mission.detector.error or f"not ready within {DETECTOR_START_S:g} s"
+                raise ScenarioError(f"the detector could not start: {why}")
+            progress.update(force=True, phase="connecting")
+            _wait_heartbeat(link, vehicle, s.connect_timeout_s, stop, s.vehicle_url)
+            outcome.status = "connected"
+            _fly(outcome, mission, link, progress, stop)
+        except _Interrupted as exc:
+            outcome.interrupted = str(exc)
+            outcome.status = "interrupted before the flight"
+        except ScenarioError as exc:
+            outcome.error = str(exc)
+            outcome.status = "failed"
+        except KeyboardInterrupt:
+            outcome.interrupted = "second Ctrl-C: stopped at once"
+            outcome.status = "stopped"
         finally:
-            gc.enable()
-            gc.unfreeze()
+            try:
+                _shutdown(outcome, mission, link, vehicle, progress)
+            except KeyboardInterrupt:  # a Ctrl-C during the shutdown itself: finish it anyway
+                _shutdown(outcome, mission, link, vehicle, progress, hurry=True)
     return outcome
 
 
