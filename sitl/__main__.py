@@ -199,7 +199,7 @@ def _camera_payload(args: argparse.Namespace, plan: Plan | None) -> CameraPayloa
     camera = camera_by_name(args.camera)
     world = generate_world(args.world, _world_area_ne_m(args, plan), args.home)
     frames = Path(args.frames)
-    payload = CameraPayload(world, camera, frames, args.home)
+    payload = CameraPayload(world, camera, frames, args.home, wait_when_busy=args.speedup == 0)
     world.write_ground_truth(frames / "ground_truth.geojson")
     return payload
 

@@ -34,6 +34,9 @@ class UdpTransport:
 
     def __init__(self, local: Address, remote: Address | None) -> None:
         self._socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        # Room for a second or more of a companion's setpoints while the vehicle is busy
+        # (the kernel's ~200 kB default holds ~300 datagrams).
+        self._socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 * 1024 * 1024)
         self._socket.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self._socket.bind(local)
         self._socket.setblocking(False)

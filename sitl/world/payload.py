@@ -4,7 +4,9 @@
 renders from the true pose, writes the JPEG and record, and hands finished records back
 through ``completed`` for CAMERA_IMAGE_CAPTURED (MAVLink common.xml, message 263). A frame
 that fails is reported in ``failed`` (and logged) with the reason; it never stops the worker
-or the vehicle. A full queue makes ``capture`` wait for room: frames are never dropped.
+or the vehicle. A full queue makes ``capture`` wait for room (``wait_when_busy``, for
+simulations not paced to the wall clock) or drop the frame as failed (paced ones, whose
+telemetry must not stall: a real camera drops frames when busy too).
 """
 
 from __future__ import annotations
@@ -66,7 +68,8 @@ class CameraPayload:
         frames_dir: str | Path,
         home: Home,
         *,
-        queue_size: int = 8,
+        queue_size: int = 32,
+        wait_when_busy: bool = True,
         epoch_utc: dt.datetime = DEFAULT_EPOCH_UTC,
         r_cam_to_frd: np.ndarray = R_NADIR_CAM_TO_FRD,
     ) -> None:
@@ -83,6 +86,7 @@ class CameraPayload:
                 f"{self.frames_dir}: cannot create the frames directory ({exc})"
             ) from exc
         self._queue: queue.Queue[_Job | None] = queue.Queue(maxsize=queue_size)
+        self.wait_when_busy = wait_when_busy
         self._lock = threading.Lock()
         self._done: list[CaptureRecord] = []
         self._failed: list[CaptureFailure] = []
@@ -97,9 +101,14 @@ class CameraPayload:
             raise CaptureError("capture on a closed camera payload")
         index = self._next_index
         self._next_index += 1
-        # A full queue holds the caller (the simulation) until the worker catches up: a
-        # vehicle faster than the renderer slows down rather than losing survey frames.
-        self._queue.put(_Job(index, float(time_s), estimate.copy(), truth.copy()))
+        job = _Job(index, float(time_s), estimate.copy(), truth.copy())
+        if self.wait_when_busy:  # an unpaced simulation waits rather than lose frames
+            self._queue.put(job)
+        else:  # a paced one must not stall its telemetry: a busy camera drops the frame
+            try:
+                self._queue.put_nowait(job)
+            except queue.Full:
+                self._fail(job, "camera busy: capture queue full, frame dropped")
         return index
 
     def completed(self) -> list[CaptureRecord]:
