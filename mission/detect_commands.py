@@ -21,6 +21,7 @@ from mission.detection import (
     FrameDetector,
     OnlineDetector,
     merge_detections,
+    point_detections,
 )
 from mission.detections_io import DetectionLog, write_products
 
@@ -100,7 +101,8 @@ def _train(args: argparse.Namespace) -> int:
 
     name = args.name or args.architecture
     try:
-        config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size,
+        config = TrainConfig(architecture=args.architecture, epochs=args.epochs,
+                             batch_size=args.batch_size,
                              learning_rate=args.lr, torch_seed=args.torch_seed,
                              threads=args.threads)  # fmt: skip
         if args.count < 10:
@@ -222,6 +224,7 @@ def _detect(args: argparse.Namespace) -> int:
                 print(f"mission detect: frame {record.image_index} failed: "
                       f"{online.failures[-1][2]}", file=sys.stderr)  # fmt: skip
     patches = merge_detections(online.detections, args.link_m)
+    points = point_detections(online.detections, args.link_m)
     try:
         paths = write_products(out_dir, online.results, patches, home, truth, not args.no_map)
     except OSError as exc:
@@ -233,6 +236,7 @@ def _detect(args: argparse.Namespace) -> int:
         "tiles": online.tiles,
         "detections": len(online.detections),
         "patches": len(patches),
+        "point_detections": len(points),
         "infested_area_m2": round(sum(p.area_m2 for p in patches), 2),
         "tiles_per_s": round(tiles_per_s, 1),
         "wall_s": round(time.perf_counter() - started, 2),
@@ -240,7 +244,8 @@ def _detect(args: argparse.Namespace) -> int:
     }
     print(f"{summary['frames']} frames ({summary['failed_frames']} failed), {online.tiles} tiles "
           f"at {tiles_per_s:.0f} tiles/s: {summary['detections']} positive tiles, "
-          f"{len(patches)} infested areas, {summary['infested_area_m2']} m²")  # fmt: skip
+          f"{len(patches)} infested areas, {summary['infested_area_m2']} m², "
+          f"{len(points)} point detections (lone tiles, not patches)")  # fmt: skip
     for p in patches:
         n, e = p.centroid_ne_m
         print(f"  patch {p.patch_id}: N {n:.1f} m E {e:.1f} m, {p.area_m2:.1f} m², "

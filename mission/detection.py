@@ -8,6 +8,12 @@ plane), as ``flightstack.camera.ground_points_ned`` does. A tile's ground footpr
 four corners projected the same way. Overlapping frames see the same patch: footprints of
 positive tiles that touch (within ``link_m``) are merged into one infested-area polygon.
 
+Support: a merged area is reported as a patch only when at least ``MIN_SUPPORT_TILES``
+positive tiles make it, i.e. two adjacent positive tiles of one frame or the same ground
+seen positive in two frames (overlapping tiles of different frames link the same way). A
+lone positive tile in a lone frame is a *point detection* (``point_detections``): kept,
+with half its tile's confidence, but not a patch; most are isolated false positives.
+
 Density per patch: the CNN is binary, so the number of insects comes from the pixels of
 its positive tiles: dark or saturated compact blobs of locust size against the local
 ground, counted per tile, less the same count on the frame's negative tiles (the ground's
@@ -37,6 +43,10 @@ from mission.cnn import INPUT_PX, CnnError
 
 #: Positive footprints closer than this (m) belong to one patch.
 DEFAULT_LINK_M = 0.5
+#: Positive tiles an area needs before it is reported as a patch.
+MIN_SUPPORT_TILES = 2
+#: Confidence of an unsupported (point) detection, relative to its tile's.
+POINT_CONFIDENCE_FACTOR = 0.5
 
 
 class DetectionError(CnnError):
@@ -176,6 +186,13 @@ class Patch:
     patch_id: int
     polygon_ne_m: Polygon
     detections: list[TileDetection] = field(default_factory=list)
+    #: False for a point detection (fewer than ``MIN_SUPPORT_TILES`` positive tiles).
+    supported: bool = True
+
+    @property
+    def support(self) -> int:
+        """Positive tiles behind the area (all frames)."""
+        return len(self.detections)
 
     @property
     def area_m2(self) -> float:
@@ -192,7 +209,8 @@ class Patch:
 
     @property
     def confidence(self) -> float:
-        return float(max(d.confidence for d in self.detections))
+        best = float(max(d.confidence for d in self.detections))
+        return best if self.supported else POINT_CONFIDENCE_FACTOR * best
 
     @property
     def density_per_m2(self) -> float:
@@ -359,13 +377,38 @@ class FrameDetector:
 
 
 def merge_detections(
-    detections: Sequence[TileDetection], link_m: float = DEFAULT_LINK_M
+    detections: Sequence[TileDetection],
+    link_m: float = DEFAULT_LINK_M,
+    min_support: int = MIN_SUPPORT_TILES,
 ) -> list[Patch]:
     """Merge positive-tile footprints that overlap or lie within ``link_m`` into patches.
 
     The polygon of a patch is the union of its tiles' footprints (the infested area as the
-    camera resolved it); patch ids run from 1 in order of first detection.
+    camera resolved it). Only areas of at least ``min_support`` positive tiles are patches
+    (see the module's notes); patch ids run from 1 in order of first detection.
     """
+    groups = [g for g in _merge_groups(detections, link_m) if g.support >= min_support]
+    for patch_id, patch in enumerate(groups, start=1):
+        patch.patch_id = patch_id
+    return groups
+
+
+def point_detections(
+    detections: Sequence[TileDetection],
+    link_m: float = DEFAULT_LINK_M,
+    min_support: int = MIN_SUPPORT_TILES,
+) -> list[Patch]:
+    """The areas ``merge_detections`` does not report: fewer than ``min_support`` positive
+    tiles (``supported`` False, low confidence), ids from 1 in order of detection."""
+    groups = [g for g in _merge_groups(detections, link_m) if g.support < min_support]
+    for patch_id, patch in enumerate(groups, start=1):
+        patch.patch_id = patch_id
+        patch.supported = False
+    return groups
+
+
+def _merge_groups(detections: Sequence[TileDetection], link_m: float) -> list[Patch]:
+    """Every linked group of positive tiles, in order of first detection."""
     if not detections:
         return []
     footprints = [d.footprint() for d in detections]

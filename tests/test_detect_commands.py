@@ -64,6 +64,16 @@ def test_train_writes_weights_plots_and_metadata(capsys, tmp_path):
     assert code == 1 and "--count" in err
 
 
+def test_train_builds_the_architecture_asked_for(capsys, tmp_path):
+    code, _, err = run(capsys, "train", "--count", "16", "--epochs", "1", "--seed", "78",
+                       "--architecture", "locust_fcn", "--out", str(tmp_path),
+                       "--no-progress")  # fmt: skip
+    assert code == 0, err
+    meta = json.loads((tmp_path / "locust_fcn.json").read_text())
+    assert meta["architecture"] == meta["training"]["config"]["architecture"] == "locust_fcn"
+    assert (tmp_path / "locust_fcn.pt").stat().st_size < 200_000  # 14 k parameters
+
+
 def write_survey(frames_dir, world, poses):
     home = {"lat_deg": world.home.lat_deg, "lon_deg": world.home.lon_deg,
             "alt_m": world.home.alt_m}  # fmt: skip

@@ -21,6 +21,7 @@ from mission.detection import (
     TileDetection,
     cut_tiles,
     merge_detections,
+    point_detections,
     pose_from_record,
     tile_origins,
 )
@@ -104,14 +105,23 @@ def test_overlapping_frames_merge_into_one_patch():
     dets = [detection(0, 0, 1), detection(0.5, 0.3, 2), detection(1.4, 0, 2),
             detection(20, 20, 3)]  # fmt: skip
     patches = merge_detections(dets)
-    assert [len(p.detections) for p in patches] == [3, 1]
+    assert [len(p.detections) for p in patches] == [3]
     assert patches[0].frames == [1, 2]
+    assert patches[0].supported and patches[0].support == 3
     assert patches[0].polygon_ne_m.geom_type == "Polygon"
     assert patches[0].area_m2 == pytest.approx(patches[0].polygon_ne_m.area)
-    assert patches[1].centroid_ne_m == pytest.approx((20, 20))
+    # The lone tile in a lone frame is a point detection, at half its tile's confidence.
+    points = point_detections(dets)
+    assert len(points) == 1 and not points[0].supported
+    assert points[0].centroid_ne_m == pytest.approx((20, 20))
+    assert points[0].confidence == pytest.approx(0.45)
+    assert len(merge_detections(dets, min_support=1)) == 2
     # Tiles 0.3 m apart are linked (link 0.5 m), 0.8 m apart are not.
     assert len(merge_detections([detection(0, 0, 1), detection(1.7, 0, 1)])) == 1
-    assert len(merge_detections([detection(0, 0, 1), detection(2.2, 0, 1)])) == 2
+    assert len(merge_detections([detection(0, 0, 1), detection(2.2, 0, 1)])) == 0
+    assert len(point_detections([detection(0, 0, 1), detection(2.2, 0, 1)])) == 2
+    # The same ground positive in two frames is support too.
+    assert len(merge_detections([detection(0, 0, 1), detection(0.2, 0.1, 2)])) == 1
 
 
 @pytest.fixture(scope="module")

@@ -131,3 +131,13 @@ def test_bad_input_is_named(tmp_path):
     bad.write_text("{not json")
     with pytest.raises(WorldError, match=r"bad\.geojson"):
         read_ground_truth(bad)
+
+
+def test_positive_tiles_show_enough_visible_insects():
+    from sitl.world.tiles import POSITIVE_MIN_INSECTS, render_tiles
+
+    tiles = render_tiles(5, 40, tile_px=96, tiles_per_world=20)
+    pos = tiles.labels == 1
+    assert 0.3 < pos.mean() < 0.7  # dropped positives are redrawn as positives
+    assert (tiles.insects[pos] >= POSITIVE_MIN_INSECTS).all()
+    assert (tiles.insects[~pos] == 0).all()

@@ -11,9 +11,14 @@ Everything is rendered by the SITL world from seeds disjoint from the training d
    holding a line in wind), written as the SITL camera writes them (JPEG + EXIF +
    captures.jsonl), then detected with the ESTIMATED pose: the truth plus EKF-like errors
    (attitude σ 0.4° roll/pitch, 0.5° yaw; position σ 3 cm horizontal, 5 cm vertical).
-   Patch recall: the share of true patches of 10 m² or more that a detected infested area
-   overlaps. Geolocation error: distance from a recalled true patch's centroid to the
-   centroid of the detected areas overlapping it.
+   Patches are merged with support (``merge_detections``: at least two positive tiles);
+   lone tiles are point detections and not counted as areas. Patch recall: the share of
+   true *infested* patches (bands and swarms, i.e. gregarious, of 10 m² or more) that a
+   detected patch overlaps (within 1 m); solitarious patches are listed, not scored.
+   Geolocation error of a recalled patch (docs/detection.md): distance from the centroid
+   of the detected patches overlapping it to the true patch polygon, 0 inside; the
+   centroid-to-centroid distance is the second figure. False areas: detected patches
+   that touch no true patch (of any kind).
 
     python tools/bench_detect.py [--tiles N] [--worlds N] [--side-m M] [--weights PT]
 
@@ -38,7 +43,13 @@ from flightstack.camera import DEFAULT_CAMERA, Camera, ground_points_ned
 from flightstack.frames import quat_from_euler, quat_multiply
 from flightstack.geodetic import ned_to_geodetic
 from mission.classifier import Classifier
-from mission.detection import FrameDetector, OnlineDetector, Patch, merge_detections
+from mission.detection import (
+    FrameDetector,
+    OnlineDetector,
+    Patch,
+    merge_detections,
+    point_detections,
+)
 from mission.detections_io import DetectionLog, write_products
 from mission.training import jpeg_round_trip
 from sitl.world import CaptureRecord, World, generate_world, read_captures, render_frame
@@ -204,12 +215,17 @@ def projection_errors(online: OnlineDetector, records: list[CaptureRecord]) -> l
     return out
 
 
+def is_target(truth: Any) -> bool:
+    """An infested patch the targets are about: a band or a swarm of 10 m² or more."""
+    return bool(truth.phase == "gregarious" and truth.area_m2 >= MIN_PATCH_M2)
+
+
 def score_survey(world: World, patches: list[Patch]) -> dict[str, Any]:
     detected = [p.polygon_ne_m for p in patches]
     tree = shapely.STRtree(detected) if detected else None
-    recalled, errors, rows = 0, [], []
+    recalled, errors, centroid_errors, rows = 0, [], [], []
     gregarious_errors: list[float] = []
-    big = [p for p in world.patches if p.area_m2 >= MIN_PATCH_M2]
+    big = [p for p in world.patches if is_target(p)]
     hit_any = np.zeros(len(detected), dtype=bool)
     for truth in world.patches:
         shape = shapely.Polygon(truth.polygon_ne_m)
@@ -217,22 +233,27 @@ def score_survey(world: World, patches: list[Patch]) -> dict[str, Any]:
         hit_any[np.asarray(hits, dtype=int)] = True
         if truth.area_m2 < MIN_PATCH_M2:
             continue
+        target = is_target(truth)
         row = {
             "patch_id": truth.patch_id,
             "kind": f"{truth.phase} {truth.stage}",
             "area_m2": round(truth.area_m2, 1),
             "density_per_m2": round(truth.density_per_m2, 2),
+            "scored": target,
             "detected": bool(len(hits)),
         }
         if len(hits):
-            recalled += 1
             union = shapely.union_all([detected[int(h)] for h in hits])
             c = union.centroid
-            err = math.hypot(c.x - truth.centroid_ne_m[0], c.y - truth.centroid_ne_m[1])
-            errors.append(err)
-            row["centroid_err_m"] = round(err, 3)
-            if truth.phase == "gregarious":
+            err = float(shape.distance(c))
+            c2c = math.hypot(c.x - truth.centroid_ne_m[0], c.y - truth.centroid_ne_m[1])
+            if target:
+                recalled += 1
+                errors.append(err)
+                centroid_errors.append(c2c)
                 gregarious_errors.append(err)
+            row["geoloc_err_m"] = round(err, 3)
+            row["centroid_err_m"] = round(c2c, 3)
             row["detected_area_m2"] = round(union.area, 1)
             row["estimated_density_per_m2"] = round(
                 float(np.mean([patches[int(h)].density_per_m2 for h in hits])), 2
@@ -241,7 +262,8 @@ def score_survey(world: World, patches: list[Patch]) -> dict[str, Any]:
     return {
         "true_patches_10m2": len(big),
         "recalled": recalled,
-        "centroid_errors_m": errors,
+        "geoloc_errors_m": errors,
+        "centroid_errors_m": centroid_errors,
         "gregarious_errors_m": gregarious_errors,
         "false_areas": int(np.count_nonzero(~hit_any)),
         "detected_areas": len(detected),
@@ -295,6 +317,8 @@ def main() -> None:
     side = args.side_m
     area = np.array([[0.0, 0.0], [side, 0.0], [side, side], [0.0, side]])
     total_big, total_recalled, errors, false_areas, frames, survey_tps = 0, 0, [], 0, 0, []
+    centroid_errors: list[float] = []
+    detected_areas, points = 0, 0
     gregarious: list[float] = []
     projection: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -314,6 +338,7 @@ def main() -> None:
                     online.add_frame(record)
             projection += projection_errors(online, records)
             patches = merge_detections(online.detections)
+            lone = point_detections(online.detections)
             write_products(out_dir, online.results, patches, world.home,
                            [p.polygon_ne_m for p in world.patches])  # fmt: skip
             score = score_survey(world, patches)
@@ -322,22 +347,31 @@ def main() -> None:
             frames += n
             total_big += score["true_patches_10m2"]
             total_recalled += score["recalled"]
-            errors += score["centroid_errors_m"]
+            errors += score["geoloc_errors_m"]
+            centroid_errors += score["centroid_errors_m"]
+            detected_areas += score["detected_areas"]
+            points += len(lone)
             gregarious += score["gregarious_errors_m"]
             false_areas += score["false_areas"]
             print(
                 f"world {WORLD_SEED + w}: {n} frames (render {render_s:.0f} s), "
-                f"{len(online.detections)} positive tiles, {len(patches)} areas, "
-                f"{score['recalled']}/{score['true_patches_10m2']} patches ≥10 m² found, "
+                f"{len(online.detections)} positive tiles, {len(patches)} patches "
+                f"(+{len(lone)} point detections), {score['recalled']}/"
+                f"{score['true_patches_10m2']} bands/swarms ≥10 m² found, "
                 f"{score['false_areas']} areas on no patch, detect {tps_w:.0f} tiles/s"
             )
             for row in score["patches"]:
                 print(f"  {json.dumps(row)}")
     recall = total_recalled / total_big if total_big else float("nan")
     p95 = float(np.percentile(errors, 95)) if errors else float("nan")
+    c2c_p95 = float(np.percentile(centroid_errors, 95)) if centroid_errors else float("nan")
+    precision = 1 - false_areas / detected_areas if detected_areas else float("nan")
     print(
         f"survey: patch recall {100 * recall:.1f} % ({total_recalled}/{total_big}), "
-        f"centroid error p95 {p95:.2f} m, median {np.median(errors) if errors else math.nan:.2f} m"
+        f"geolocation error p95 {p95:.2f} m, median "
+        f"{np.median(errors) if errors else math.nan:.2f} m (centroid to centroid p95 "
+        f"{c2c_p95:.2f} m); {detected_areas} patches, {false_areas} on no patch (precision "
+        f"{100 * precision:.1f} %), {points} point detections"
     )
     if projection:
         print(
@@ -358,6 +392,10 @@ def main() -> None:
         "detect_tiles_per_s": round(float(np.mean(survey_tps)), 1) if survey_tps else None,
         "geoloc_p95_m": round(p95, 3),
         "geoloc_median_m": round(float(np.median(errors)), 3) if errors else None,
+        "centroid_err_p95_m": round(c2c_p95, 3),
+        "precision": round(precision, 4),
+        "detected_patches": detected_areas,
+        "point_detections": points,
         "geoloc_p95_gregarious_m": round(float(np.percentile(gregarious, 95)), 3)
         if gregarious
         else None,

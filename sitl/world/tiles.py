@@ -4,10 +4,14 @@ Label rule (what "tile accuracy" means):
 
 - an insect *shows* in a tile when its whole body (its projected capsule, caps included)
   lies inside the tile and it spans at least ``MIN_VISIBLE_LENGTH_PX`` pixels;
-- **positive (1)**: at least one insect shows (insects exist only inside patches, so the
-  tile is also inside a patch's area);
+- **positive (1)**: at least ``POSITIVE_MIN_INSECTS`` insects show wholly in the tile, each
+  at least ``POSITIVE_MIN_LENGTH_PX`` long: locusts are *visibly* there, at a local density
+  (3 per ~1.7 m² tile at 30 m) above FAO's "isolated" (< 1 /m²), i.e. the tile is on an
+  infested patch (a band or a swarm, or a dense solitarious group);
 - **negative (0)**: no part of any insect (body or shadow) reaches into the tile;
-- anything else (only cut or sub-visible insects) is ambiguous and dropped.
+- anything else (one or two insects, insects cut by the edge, or smaller than
+  ``POSITIVE_MIN_LENGTH_PX``: a lone camouflaged adult, young hoppers of 1-2 px) is
+  ambiguous and dropped. See docs/world.md, "Tile labels".
 
 Tiles come from worlds seeded by ``SeedSequence([TILE_DOMAIN, seed, world_index])``, so tile
 sets made with different ``seed`` values share no world, no pose and no insect: train on
@@ -36,6 +40,11 @@ from sitl.world.world import World, generate_world
 TILE_DOMAIN = 0x711E5
 #: An insect shorter than this in the image does not count as showing (px).
 MIN_VISIBLE_LENGTH_PX = 2.0
+#: A positive tile shows at least this many whole insects ...
+POSITIVE_MIN_INSECTS = 3
+#: ... each at least this long in the image (px): a 4th-instar hopper (33 mm) or an adult
+#: (60-90 mm) at 20-40 m; a 3rd instar (20 mm) is ~2 px at 30 m and does not count.
+POSITIVE_MIN_LENGTH_PX = 3.0
 #: Side of the square world each batch of tiles is drawn from (m).
 TILE_WORLD_SIDE_M = 90.0
 
@@ -126,9 +135,9 @@ def render_tiles(
         patches_union = shapely.union_all(shapes)
         made = 0
         attempts = 0
+        positive = bool(rng.uniform() < positive_fraction)
         while made < tiles_per_world and len(rows) < count and attempts < 4 * tiles_per_world:
             attempts += 1
-            positive = bool(rng.uniform() < positive_fraction)
             tile = _one_tile(rng, world, camera, tile_px, positive, altitude_range_m,
                              max_tilt_rad, hard_negative_fraction, patches_union)  # fmt: skip
             if tile is None:
@@ -137,6 +146,9 @@ def render_tiles(
             images[len(rows)] = img
             rows.append((world_seed, *row))
             made += 1
+            # The class is drawn per kept tile, so dropped (ambiguous) positives are
+            # retried as positives and the set keeps ``positive_fraction``.
+            positive = bool(rng.uniform() < positive_fraction)
             if bar is not None:
                 bar.update(1)
     if bar is not None:
@@ -204,7 +216,7 @@ def _one_tile(
     except RenderError:
         return None
     shown, touched = _insects_in_tile(world, geo, tile_px)
-    if positive and shown == 0:
+    if positive and shown < POSITIVE_MIN_INSECTS:
         return None
     if not positive and touched:
         return None
@@ -222,7 +234,8 @@ def _one_tile(
 
 
 def _insects_in_tile(world: World, geo, tile_px: int) -> tuple[int, bool]:  # type: ignore[no-untyped-def]
-    """How many insects show wholly in the tile, and whether any insect touches it."""
+    """How many insects show wholly in the tile at ``POSITIVE_MIN_LENGTH_PX`` or more, and
+    whether any insect touches it."""
     bodies, shadows = insect_capsules(world, geo)
     if len(bodies) == 0:
         return 0, False
@@ -243,7 +256,7 @@ def _insects_in_tile(world: World, geo, tile_px: int) -> tuple[int, bool]:  # ty
         (np.minimum(u0, u1) - r >= -0.5) & (np.maximum(u0, u1) + r <= edge)
         & (np.minimum(v0, v1) - r >= -0.5) & (np.maximum(v0, v1) + r <= edge)
     )  # fmt: skip
-    shown = int(np.count_nonzero(inside & (length >= MIN_VISIBLE_LENGTH_PX)))
+    shown = int(np.count_nonzero(inside & (length >= POSITIVE_MIN_LENGTH_PX)))
     return shown, bool(np.any(touched))
 
 
