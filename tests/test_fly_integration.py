@@ -100,7 +100,8 @@ def test_offboard_hover(tmp_path):
     assert summary["metrics_against"] == "truth"
     assert summary["pos_rmse_m"] < 0.15 and summary["att_rmse_deg"] < 3.0
     assert summary["setpoints_sent"] > 500
-    assert summary["max_setpoint_gap_ms"] < 1000 * COM_OF_LOSS_T_S / 2
+    # Timing quality is tools/bench_companion.py's; here only: never a failsafe-sized gap.
+    assert summary["max_setpoint_gap_ms"] < 1000 * COM_OF_LOSS_T_S
     assert (tmp_path / "flight.tlog").stat().st_size > 100_000
     report = flightstack("report", str(tmp_path), "--json")
     assert report.returncode == 0, report.stderr
