@@ -118,13 +118,9 @@ class UdpTransport:
 
     MAX_DATAGRAM = 65_535
     MAX_BATCH = 512  # datagrams per receive call: the caller gets to run between batches
-    # The kernel's default (~200 kB) holds only ~300 small datagrams: at --speedup 4 the
-    # vehicle's streams fill it in 0.15 s of a busy machine, and the rest are dropped.
-    RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
 
     def __init__(self, host: str, port: int, listen: bool) -> None:
         self._socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, self.RECEIVE_BUFFER_BYTES)
         self.remote: tuple[str, int] | None = None
         try:
             if listen:
