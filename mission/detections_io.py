@@ -34,6 +34,7 @@ from matplotlib.figure import Figure
 from shapely.geometry import Polygon
 from shapely.geometry.polygon import orient
 
+from flightstack.files import append_line_durably, write_atomically
 from flightstack.geodetic import DEFAULT_HOME, Home, ned_to_geodetic
 from mission.detection import FramePose, FrameResult, Patch, TileDetection
 
@@ -77,21 +78,6 @@ def err_m(detection: TileDetection) -> float:
     return math.hypot(pointing, quantisation)
 
 
-def _fsync_write(handle: io.TextIOBase, line: str) -> None:
-    handle.write(line + "\n")
-    handle.flush()
-    os.fsync(handle.fileno())
-
-
-def _atomic_write(path: Path, data: str | bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    if isinstance(data, str):
-        tmp.write_text(data)
-    else:
-        tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
 @dataclass
 class FrameFailure:
     image_index: int
@@ -122,11 +108,11 @@ class DetectionLog:
             "footprint_ne_m": [[round(n, 3), round(e, 3)] for n, e in result.footprint_ne_m],
             "detections": [d.to_json() for d in result.detections],
         }
-        _fsync_write(self._handle, json.dumps(record))
+        append_line_durably(self._handle, json.dumps(record))
 
     def frame_failed(self, image_index: int, file: str, error: str) -> None:
         record = {"kind": "error", "image_index": image_index, "file": file, "error": error}
-        _fsync_write(self._handle, json.dumps(record))
+        append_line_durably(self._handle, json.dumps(record))
 
     def close(self) -> None:
         self._handle.close()
@@ -420,7 +406,7 @@ def plot_map(
         ax.legend(loc="upper right", fontsize=8)
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
-    _atomic_write(path, buf.getvalue())
+    write_atomically(path, buf.getvalue())
 
 
 def write_products(
@@ -435,9 +421,9 @@ def write_products(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"geojson": out / GEOJSON_NAME, "csv": out / CSV_NAME, "kml": out / KML_NAME}
-    _atomic_write(paths["geojson"], json.dumps(geojson_document(frames, patches, home)) + "\n")
-    _atomic_write(paths["csv"], csv_text(patches, home))
-    _atomic_write(paths["kml"], kml_text(frames, patches, home))
+    write_atomically(paths["geojson"], json.dumps(geojson_document(frames, patches, home)) + "\n")
+    write_atomically(paths["csv"], csv_text(patches, home))
+    write_atomically(paths["kml"], kml_text(frames, patches, home))
     if make_map:
         paths["map"] = out / MAP_NAME
         plot_map(frames, patches, paths["map"], truth_polygons_ne_m)

@@ -13,7 +13,6 @@ import json
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 from xml.sax.saxutils import escape
 
@@ -22,6 +21,7 @@ import shapely
 from shapely.geometry import LineString, MultiPolygon, Polygon
 from shapely.geometry.polygon import orient
 
+from flightstack.files import write_atomically
 from mission.area import points_to_lonlat, to_lonlat
 from mission.coverage import footprint_polygons, photos
 from mission.plan import Plan
@@ -186,14 +186,10 @@ def _line(points: np.ndarray) -> LineString:
 
 
 def _write(path: str | os.PathLike[str], text: str) -> None:
-    p = Path(path)
-    tmp = p.with_name(f".{p.name}.tmp")
     try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, p)
+        write_atomically(path, text)
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise ExportError(f"{p}: cannot write: {exc}") from exc
+        raise ExportError(f"{path}: cannot write: {exc}") from exc
 
 
 def write_geojson(m: MissionGeometry, path: str | os.PathLike[str]) -> None:

@@ -41,6 +41,7 @@ from dataclasses import astuple, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from flightstack.files import write_atomically
 from sitl.vehicle.mission_items import FRAME_MISSION, GLOBAL_FRAMES, MissionItem
 
 PLAN_FILE_TYPE = "Plan"
@@ -406,15 +407,11 @@ def write_plan(plan: Plan, path: str | os.PathLike[str]) -> None:
     Raises ``PlanError`` naming the file when it cannot be written; an existing file is
     left as it was.
     """
-    p = Path(path)
     text = json.dumps(plan_document(plan), indent=4, allow_nan=False) + "\n"
-    tmp = p.with_name(f".{p.name}.tmp")
     try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, p)
+        write_atomically(path, text)
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise PlanError(f"{p}: cannot write plan file: {exc}") from exc
+        raise PlanError(f"{path}: cannot write plan file: {exc}") from exc
 
 
 def _same_plan(a: Plan, b: Plan) -> bool:

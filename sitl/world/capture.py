@@ -14,7 +14,6 @@ import datetime as dt
 import io
 import json
 import math
-import os
 from dataclasses import asdict, dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -25,6 +24,7 @@ import numpy as np
 import piexif
 
 from flightstack.camera import Camera
+from flightstack.files import append_line_durably, write_atomically
 from sitl.world.errors import CaptureError
 
 CAPTURES_FILE = "captures.jsonl"
@@ -184,18 +184,11 @@ def write_capture(frames_dir: str | Path, record: CaptureRecord, image_rgb: np.n
     out = io.BytesIO()
     piexif.insert(exif_bytes(record), jpeg.tobytes(), out)
     final = frames_dir / record.file_name
-    tmp = frames_dir / (record.file_name + ".part")
     try:
         frames_dir.mkdir(parents=True, exist_ok=True)
-        with open(tmp, "wb") as f:
-            f.write(out.getvalue())
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, final)
+        write_atomically(final, out.getvalue())
         with open(frames_dir / CAPTURES_FILE, "a", encoding="utf-8") as f:
-            f.write(record.to_json() + "\n")
-            f.flush()
-            os.fsync(f.fileno())
+            append_line_durably(f, record.to_json())
     except OSError as exc:
         raise CaptureError(f"{final}: cannot write the capture ({exc})") from exc
     return final

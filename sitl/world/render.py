@@ -108,9 +108,10 @@ def frame_geometry(
     return FrameGeometry(h_g2i, h_i2g, (u0, v0, w, h), footprint, altitude)
 
 
-def _draw(img: np.ndarray, geo: FrameGeometry, caps: Capsules, sun_px: np.ndarray) -> None:
-    if len(caps) == 0:
-        return
+def _in_view(
+    img: np.ndarray, geo: FrameGeometry, caps: Capsules
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The capsules' end points and radii in pixels, and the indices of those in the image."""
     u0, v0, s0 = geo.project(caps.n0, caps.e0)
     u1, v1, _ = geo.project(caps.n1, caps.e1)
     r = caps.radius_m * s0
@@ -119,7 +120,13 @@ def _draw(img: np.ndarray, geo: FrameGeometry, caps: Capsules, sun_px: np.ndarra
         (np.maximum(u0, u1) + r > -1) & (np.minimum(u0, u1) - r < w)
         & (np.maximum(v0, v1) + r > -1) & (np.minimum(v0, v1) - r < h)
     )  # fmt: skip
-    idx = np.nonzero(keep)[0]
+    return u0, v0, u1, v1, r, np.nonzero(keep)[0]
+
+
+def _draw(img: np.ndarray, geo: FrameGeometry, caps: Capsules, sun_px: np.ndarray) -> None:
+    if len(caps) == 0:
+        return
+    u0, v0, u1, v1, r, idx = _in_view(img, geo, caps)
     if len(idx) == 0:
         return
     draw_capsules(
@@ -131,15 +138,7 @@ def _draw(img: np.ndarray, geo: FrameGeometry, caps: Capsules, sun_px: np.ndarra
 def _darken(img: np.ndarray, geo: FrameGeometry, caps: Capsules, strength: np.ndarray) -> None:
     if len(caps) == 0:
         return
-    u0, v0, s0 = geo.project(caps.n0, caps.e0)
-    u1, v1, _ = geo.project(caps.n1, caps.e1)
-    r = caps.radius_m * s0
-    h, w = img.shape[:2]
-    keep = (
-        (np.maximum(u0, u1) + r > -1) & (np.minimum(u0, u1) - r < w)
-        & (np.maximum(v0, v1) + r > -1) & (np.minimum(v0, v1) - r < h)
-    )  # fmt: skip
-    idx = np.nonzero(keep)[0]
+    u0, v0, u1, v1, r, idx = _in_view(img, geo, caps)
     if len(idx):
         darken_capsules(img, u0[idx], v0[idx], u1[idx], v1[idx], r[idx], strength[idx])
 
