@@ -9,7 +9,6 @@ import signal
 import subprocess
 import sys
 import time
-from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -17,6 +16,7 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil
+from sitl_process import sitl_vehicle
 
 SPEEDUP = 5.0
 COM_OF_LOSS_T_S = 1.0
@@ -24,22 +24,8 @@ PERIOD_S = 0.01  # the companion's 100 Hz
 # Instances 40-49: ports no other suite's vehicles use.
 
 
-@contextmanager
 def vehicle(instance: int, *extra: str):
-    process = subprocess.Popen(
-        [sys.executable, "-m", "sitl", "--instance", str(instance), "--speedup", str(SPEEDUP),
-         *extra],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    try:
-        yield process
-    finally:
-        process.terminate()
-        try:
-            process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
+    return sitl_vehicle(instance, SPEEDUP, *extra)
 
 
 def url(instance: int) -> str:

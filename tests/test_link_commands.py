@@ -23,6 +23,7 @@ from contextlib import contextmanager
 
 import numpy as np
 import pytest
+from sitl_process import sitl_vehicle
 
 from mission import link_commands
 from mission.link_commands import MissionProgress, ProgressView, format_progress
@@ -37,26 +38,17 @@ LAT0, LON0 = round(HOME[0] * 1e7), round(HOME[1] * 1e7)
 
 @contextmanager
 def vehicle(instance: int, speedup: float = 2.0):
-    log = tempfile.TemporaryFile("w+")
-    process = subprocess.Popen(
-        [sys.executable, "-m", "sitl", "--instance", str(instance), "--speedup", str(speedup)],
-        stdout=subprocess.DEVNULL, stderr=log, text=True,
-    )  # fmt: skip
-    try:
-        yield process
-    except AssertionError as exc:  # say what the vehicle said
-        log.seek(0)
-        raise AssertionError(
-            f"{exc}\n--- sitl {instance} stderr ---\n{log.read()[-3000:]}"
-        ) from None
-    finally:
-        process.terminate()
+    with (
+        tempfile.TemporaryFile("w+") as log,
+        sitl_vehicle(instance, speedup, stdout=subprocess.DEVNULL, stderr=log) as process,
+    ):
         try:
-            process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-        log.close()
+            yield process
+        except AssertionError as exc:  # say what the vehicle said
+            log.seek(0)
+            raise AssertionError(
+                f"{exc}\n--- sitl {instance} stderr ---\n{log.read()[-3000:]}"
+            ) from None
 
 
 def url(instance: int) -> str:

@@ -9,10 +9,10 @@ import os
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
-from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
+from sitl_process import sitl_vehicle
 
 from flightstack.camera import camera_by_name
 from mission.__main__ import main
@@ -187,42 +187,6 @@ def test_plan_without_pattern_prints_help(capsys):
 INSTANCE = 20
 
 
-# ``python -m sitl`` takes instances 0..9 only; this runs the same vehicle on instance 20.
-_VEHICLE = """
-import signal, sys
-from sitl.mavlink.server import VehicleServer
-from sitl.pacing import Pacer
-from sitl.runner import VehicleRunner, px4_links
-from sitl.vehicle.simulator import Simulator, SimulatorConfig
-instance = int(sys.argv[1])
-sim = Simulator(SimulatorConfig())
-server = VehicleServer(sim, px4_links(instance, 1 + instance))
-stop = {"now": False}
-signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
-try:
-    VehicleRunner(sim, server, Pacer(2.0)).run(lambda: stop["now"], float("inf"))
-finally:
-    server.close()
-"""
-
-
-@contextmanager
-def _vehicle(instance: int):
-    process = subprocess.Popen(
-        [sys.executable, "-c", _VEHICLE, str(instance)],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )  # fmt: skip
-    try:
-        yield process
-    finally:
-        process.terminate()
-        try:
-            process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-
-
 def test_mavsdk_imports_the_written_survey_and_the_vehicle_takes_it(capsys, tmp_path):
     os.environ.setdefault("MAVLINK20", "1")
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
@@ -255,5 +219,5 @@ def test_mavsdk_imports_the_written_survey_and_the_vehicle_takes_it(capsys, tmp_
                 (m.command, m.x, m.y) for m in ours
             ]
 
-    with _vehicle(INSTANCE):
+    with sitl_vehicle(INSTANCE, 2.0, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL):
         asyncio.run(asyncio.wait_for(check(), 120))

@@ -12,33 +12,19 @@ import os
 import subprocess
 import sys
 import time
-from contextlib import contextmanager
 
 import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil, mavwp
+from sitl_process import sitl_vehicle
 
 SPEEDUP = 2.0
 
 
-@contextmanager
 def vehicle(instance: int, *extra: str):
-    process = subprocess.Popen(
-        [sys.executable, "-m", "sitl", "--instance", str(instance), "--speedup", str(SPEEDUP),
-         *extra],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    try:
-        yield process
-    finally:
-        process.terminate()
-        try:
-            process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
+    return sitl_vehicle(instance, SPEEDUP, *extra)
 
 
 async def _wait_for(aiter, predicate, timeout_s: float):
