@@ -11,8 +11,9 @@
   time, latitude, longitude, stage, density class, area; survey_locust.md §2).
 - ``detections.kml`` and ``detections_map.png``.
 
-FAO classes (FAO locust glossary): density isolated < 25 /ha ≤ scattered ≤ 500 /ha < group;
-band size very small ≤ 25 m², small ≤ 2 500 m², medium ≤ 10 ha, large ≤ 50 ha, else very large.
+FAO classes (FAO locust glossary; defined once in ``sitl.world.locusts``): density isolated
+< 25 /ha ≤ scattered ≤ 500 /ha < group; band size very small ≤ 25 m², small ≤ 2 500 m²,
+medium ≤ 10 ha, large ≤ 50 ha, else very large.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from shapely.geometry.polygon import orient
 from flightstack.files import append_line_durably, write_atomically
 from flightstack.geodetic import DEFAULT_HOME, Home, ned_to_geodetic
 from mission.detection import FramePose, FrameResult, Patch, TileDetection
+from sitl.world.locusts import fao_band_size_class, fao_density_class
 
 LOG_NAME = "detections.jsonl"
 GEOJSON_NAME = "detections.geojson"
@@ -47,20 +49,6 @@ MAP_NAME = "detections_map.png"
 _UTC_EPOCH_MIN_USEC = 10**15
 #: Attitude error assumed for ``err_m`` (rad): the EKF's ~0.5° (survey_locust.md §3).
 _ATTITUDE_SIGMA_RAD = math.radians(0.5)
-
-
-def fao_density_class(density_per_m2: float) -> str:
-    per_ha = density_per_m2 * 1e4
-    if per_ha < 25.0:
-        return "isolated"
-    return "scattered" if per_ha <= 500.0 else "group"
-
-
-def fao_band_size_class(area_m2: float) -> str:
-    for limit, name in ((25.0, "very small"), (2500.0, "small"), (1e5, "medium"), (5e5, "large")):
-        if area_m2 <= limit:
-            return name
-    return "very large"
 
 
 def utc_text(time_usec: int) -> tuple[str, str]:
