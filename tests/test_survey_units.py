@@ -138,6 +138,25 @@ def test_inserting_an_inspection_keeps_the_mirror_in_step_with_the_route():
         r.insert(0, extra)
 
 
+def test_survey_progress_never_goes_back_during_an_inspection():
+    r = _route([(10.0, 0.0), (10.0, 40.0), (30.0, 40.0)])
+    extra = [
+        RouteEntry(Waypoint((20.0, 35.0, -20.0)), "inspect", 4.0, inspection=0),
+        RouteEntry(Waypoint((10.0, 40.0, -30.0)), "return", 8.0, inspection=0),
+    ]
+    t, done, inserted = 0.0, [], False
+    while not r.route.finished(t):
+        pos = np.asarray(r.route(t).pos_ned_m[:2])
+        if not inserted and r.popped == 2 and np.linalg.norm(pos - [10.0, 40.0]) < 0.5:
+            r.insert(2, extra)
+            inserted = True
+        done.append(r.survey_done_m(pos))
+        t += 0.05
+    assert inserted
+    assert all(b >= a - 1e-6 for a, b in zip(done, done[1:], strict=False))
+    assert done[-1] == pytest.approx(r.survey_length_m, abs=0.5)
+
+
 def test_an_inspection_pass_is_a_low_grid_over_the_patch_then_back_up():
     patch = box(40.0, 10.0, 52.0, 30.0)  # N 40-52, E 10-30
     resume = RouteEntry(Waypoint((60.0, 20.0, -30.0), 5.0, 0.0, 0.0), "survey", None, 3)

@@ -134,12 +134,13 @@ class SurveyRoute:
         done = float(self._leg_m[: target - 1].sum())
         if self.route.finished(math.inf) and target == len(self._survey_pts) - 1:
             return self.survey_length_m
+        if self.entries[self.popped - 1].kind != "survey":
+            # Away on an inspection: detours leave from a survey waypoint once it is reached.
+            return done + float(self._leg_m[target - 1])
         a, b = self._survey_pts[target - 1], self._survey_pts[target]
         length = self._leg_m[target - 1]
         if length <= 0:
             return done
-        if self.entries[self.popped - 1].kind != "survey":
-            return done  # away on an inspection: the leg resumes afterwards
         t = float(np.clip(np.dot(pos_ne_m - a, (b - a) / length), 0.0, length))
         return done + t
 
