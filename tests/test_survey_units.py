@@ -237,3 +237,23 @@ def test_a_detour_starts_from_the_survey_waypoint_nearest_the_patch():
     assert resume.survey_index == 3 and at == 4
     at, resume = r.detour_point((95.0, 2.0), 4)
     assert resume.survey_index == 1 and at == 2
+
+
+def test_a_new_run_replaces_only_an_earlier_runs_products(tmp_path):
+    from flightstack.survey.out_dir import RUN_MARKER, OutDirError, prepare_out_dir
+
+    out = tmp_path / "report"
+    assert prepare_out_dir(out) == []
+    assert (out / RUN_MARKER).is_file()
+    (out / "flight").mkdir()
+    (out / "flight" / "flight.csv").write_text("old flight\n")
+    (out / "summary.json").write_text("{}\n")
+    (out / "notes.txt").write_text("the user's own file\n")
+    assert sorted(prepare_out_dir(out)) == ["flight", "summary.json"]
+    assert not (out / "flight").exists() and (out / "notes.txt").is_file()
+
+    foreign = tmp_path / "photos"
+    (foreign / "frames").mkdir(parents=True)
+    with pytest.raises(OutDirError, match="frames from something other than a survey"):
+        prepare_out_dir(foreign)
+    assert (foreign / "frames").is_dir()

@@ -78,7 +78,8 @@ def add_parser(commands: Any) -> None:
         type=_number(1, 600),
         default=30.0,
         metavar="S",
-        help="seconds to wait for the vehicle's first heartbeat (30)",
+        help="seconds to wait for the first heartbeat of the --connect vehicle (30); one the "
+        "survey starts may take up to 300 s (its first run compiles the simulator)",
     )
     p.add_argument(
         "--out",

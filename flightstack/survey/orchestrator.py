@@ -49,6 +49,7 @@ from flightstack.survey.inspection import (
     inspection_pass,
     survey_entries,
 )
+from flightstack.survey.out_dir import OutDirError, prepare_out_dir
 from flightstack.survey.progress import Progress
 from flightstack.survey.scenario import (
     Scenario,
@@ -71,6 +72,9 @@ INTERRUPT_DRAIN_S = 15.0
 FINAL_DRAIN_S = 180.0
 LATE_CAPTURE_S = 3.0  # wall seconds of listening for the last frames after the disarm
 DETECTOR_START_S = 90.0
+#: Longest wait for the first heartbeat of a vehicle the survey started (its first run on
+#: a fresh install compiles the simulator's kernels first).
+VEHICLE_START_S = 300.0
 SLOW_PERIOD_S = 0.1
 INSPECT_LOOKAHEAD = 4  # survey waypoints ahead where an inspection may start
 ALIGN_HOLD_S = 8.0  # vehicle seconds over the take-off point to turn to the survey heading
@@ -447,6 +451,9 @@ def _wait_heartbeat(
     stop: StopRequest,
     url: str,
 ) -> None:
+    if vehicle is not None:
+        # A vehicle of ours compiles its kernels on its first run: minutes, not seconds.
+        timeout_s = max(timeout_s, VEHICLE_START_S)
     deadline = time.monotonic() + timeout_s
     while link.heartbeat is None:
         if stop.signal is not None:
@@ -526,11 +533,11 @@ def run_survey(scenario: Scenario, progress: Progress, stop: StopRequest) -> Sur
         check_ports(s.instance)
     out = s.out_dir
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / ".write-test").write_text("")
-        (out / ".write-test").unlink()
-    except OSError as exc:
-        raise ScenarioError(f"--out: cannot write to {out}: {exc.strerror or exc}") from None
+        replaced = prepare_out_dir(out)
+    except OutDirError as exc:
+        raise ScenarioError(f"--out: {exc}") from None
+    if replaced:
+        progress.message(f"survey: replacing the earlier run's report in {out}")
     outcome = SurveyOutcome(s, area, survey, s.home, out, started)
     outcome.flight_dir = out / "flight"
     mission = SurveyMission(outcome, progress)

@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def draw_capsules(
     img: np.ndarray,
     x0: np.ndarray,
@@ -78,7 +78,7 @@ def draw_capsules(
                     img[py, px, c] = np.uint8(min(max(v + 0.5, 0.0), 255.0))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def darken_capsules(
     img: np.ndarray,
     x0: np.ndarray,

@@ -207,7 +207,7 @@ def render_frame(
     return img
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _expose(
     img: np.ndarray, gain: np.ndarray, vignette: float, noise_dn: float, seed: int,
     u0: float, v0: float, cx: float, cy: float, f: float,

@@ -124,7 +124,7 @@ def gravel_cover(n: float, e: float, threshold: float, seed: int) -> float:
     return _smoothstep(threshold, threshold + 0.08, fbm(n / 18.0, e / 18.0, seed + 4, 3))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def coarse_fields(ci0: int, cj0: int, rows: int, cols: int, p: np.ndarray, seed: int) -> np.ndarray:
     """Smooth layers on the world lattice: RGB, ripple amplitude, ripple phase warp."""
     out = np.empty((rows, cols, 5), dtype=np.float32)
@@ -168,7 +168,7 @@ RIPPLE_PROFILE = _ripple_lut()
 GRAIN_M = 0.008
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, nogil=True)
 def shade_ground(
     img: np.ndarray, h_img_to_ground: np.ndarray, u0: float, v0: float, coarse: np.ndarray,
     ci0: int, cj0: int, p: np.ndarray, seed: int, lut: np.ndarray,
