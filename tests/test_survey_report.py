@@ -67,3 +67,37 @@ def test_the_render_tool_fails_cleanly_without_a_browser(tmp_path, capsys):
         assert code == 0
     else:
         assert code == 1 and "no Chromium" in err
+
+
+def test_geolocation_is_scored_against_the_part_of_a_patch_the_frames_imaged(tmp_path):
+    import numpy as np
+
+    from flightstack.geodetic import ned_to_geodetic
+    from flightstack.survey.report import detection_metrics
+    from mission.detection import FramePose, FrameResult, TileDetection
+
+    outcome = empty_world_outcome(tmp_path)
+    # A 20 × 10 m patch at N 40-60, E 20-30; the only frame saw N 40-50 of it.
+    square = [(40.0, 20.0), (60.0, 20.0), (60.0, 30.0), (40.0, 30.0)]
+    ring = [[ned_to_geodetic(np.array([n, e, 0.0]), DEFAULT_HOME)[1::-1] for n, e in square]]
+    ring[0] = [[float(lon), float(lat)] for lon, lat in ring[0]] + [ring[0][0]]
+    feature = {"type": "Feature", "geometry": {"type": "Polygon", "coordinates": ring},
+               "properties": {"patch_id": 0, "stage": "adult", "phase": "gregarious",
+                              "density_per_m2": 50.0, "area_m2": 200.0}}  # fmt: skip
+    outcome.truth_file.write_text(json.dumps({"type": "FeatureCollection", "features": [feature]}))
+    pose = FramePose(0, 0, np.array([40.0, 25.0, -30.0]), np.array([1.0, 0.0, 0.0, 0.0]))
+
+    def tile(n0: int, e0: int) -> TileDetection:
+        quad = ((n0, e0), (n0 + 2, e0), (n0 + 2, e0 + 2), (n0, e0 + 2))
+        return TileDetection(0, "f.jpg", 0, (0, 0, 128, 128), 0.99, (n0 + 1, e0 + 1), quad,
+                             0.0, 0.0, 0.0113, 30.0, 20)  # fmt: skip
+
+    seen = [tile(n, e) for n in range(40, 50, 2) for e in range(20, 30, 2)]
+    footprint = ((30.0, 10.0), (50.0, 10.0), (50.0, 40.0), (30.0, 40.0))
+    outcome.frames.append(FrameResult(pose, "f.jpg", 192, seen, footprint))
+    det = detection_metrics(outcome)
+    row = det["patches"][0]
+    assert row["detected"] and row["imaged_pct"] == pytest.approx(50.0)
+    assert row["geoloc_err_m"] == pytest.approx(0.0, abs=1e-3)  # N 45, E 25 both
+    assert row["geoloc_whole_err_m"] == pytest.approx(5.0, abs=1e-3)  # the whole's N 50
+    assert det["geoloc_whole_p95_m"] == pytest.approx(5.0, abs=1e-3)

@@ -153,7 +153,7 @@ def test_survey_progress_never_goes_back_during_an_inspection():
         done.append(r.survey_done_m(pos))
         t += 0.05
     assert inserted
-    assert all(b >= a - 1e-6 for a, b in zip(done, done[1:], strict=False))
+    assert (np.diff(done) >= -1e-6).all()
     assert done[-1] == pytest.approx(r.survey_length_m, abs=0.5)
 
 

@@ -4,9 +4,12 @@ metrics, the products (GeoJSON, KML, eLocust-style CSV) and ``report.html``.
 Detection metrics follow ``tools/bench_detect.py``: the scored true patches are those of
 at least ``MIN_PATCH_M2`` whose centroid lies in the survey area (the world extends 40 m
 beyond it, where the camera does not look). A true patch is *recalled* when a detected
-infested area comes within 1 m of it; its geolocation error is the distance from its
-centroid to the centroid of the union of the detected areas that touch it. Precision is
-the share of detected areas within 1 m of any true patch (inside the area or not).
+infested area comes within 1 m of it; its geolocation error is the distance from the
+centroid of the union of the detected areas that touch it to the centroid of the part of
+the true patch that the frames imaged (what any detection could locate: a patch reaching
+beyond every frame's footprint is only seen in part). The distance to the whole patch's
+centroid is reported beside it (``geoloc_whole_*``). Precision is the share of detected
+areas within 1 m of any true patch (inside the area or not).
 
 ``report.html`` is self-contained: inline CSS, every figure a PNG data URI; nothing is
 fetched, so it opens offline.
@@ -96,10 +99,11 @@ def detection_metrics(outcome: SurveyOutcome) -> dict[str, Any]:
         out["reason"] = f"unreadable ground truth {outcome.truth_file}: {exc}"
         return out
     area = area_local_ned(outcome.area, outcome.home)
+    imaged = shapely.union_all([Polygon(f.footprint_ne_m) for f in outcome.frames])
     detected = [p.polygon_ne_m for p in patches]
     tree = shapely.STRtree(detected) if detected else None
     hit_any = np.zeros(len(detected), dtype=bool)
-    rows, errors = [], []
+    rows, errors, whole_errors = [], [], []
     scored = recalled = 0
     for t in truth:
         shape = Polygon(t.polygon_ne_m)
@@ -120,17 +124,22 @@ def detection_metrics(outcome: SurveyOutcome) -> dict[str, Any]:
             "scored": is_scored,
             "detected": bool(hits),
         }
+        seen = shape.intersection(imaged)
+        row["imaged_pct"] = round(100.0 * seen.area / shape.area, 1)
         if hits:
             union = shapely.union_all([detected[h] for h in hits])
             c = union.centroid
-            err = math.hypot(c.x - t.centroid_ne_m[0], c.y - t.centroid_ne_m[1])
+            whole = math.hypot(c.x - t.centroid_ne_m[0], c.y - t.centroid_ne_m[1])
+            err = c.distance(seen.centroid) if seen.area > 0.0 else whole
             row["geoloc_err_m"] = round(err, 3)
+            row["geoloc_whole_err_m"] = round(whole, 3)
             row["detected_area_m2"] = round(float(union.area), 1)
             row["estimated_density_per_m2"] = round(
                 float(np.mean([patches[h].density_per_m2 for h in hits])), 2
             )
             if is_scored:
                 errors.append(err)
+                whole_errors.append(whole)
         if is_scored:
             scored += 1
             recalled += bool(hits)
@@ -146,6 +155,9 @@ def detection_metrics(outcome: SurveyOutcome) -> dict[str, Any]:
         geoloc_p95_m=round(float(np.percentile(errors, 95)), 3) if errors else None,
         geoloc_median_m=round(float(np.median(errors)), 3) if errors else None,
         geoloc_max_m=round(float(np.max(errors)), 3) if errors else None,
+        geoloc_whole_p95_m=(
+            round(float(np.percentile(whole_errors, 95)), 3) if whole_errors else None
+        ),
         patches=rows,
         _truth=truth,
     )
@@ -306,6 +318,7 @@ def summary_figures(
         "precision": det.get("precision"),
         "geoloc_p95_m": det.get("geoloc_p95_m"),
         "geoloc_median_m": det.get("geoloc_median_m"),
+        "geoloc_whole_p95_m": det.get("geoloc_whole_p95_m"),
         "true_patches_scored": det.get("scored_patches"),
         "recalled": det.get("recalled"),
         "pos_rmse_m": flight.get("pos_rmse_m"),
@@ -531,9 +544,13 @@ def render_html(
             },
             {"metric": "detected areas on no patch", "value": det.get("false_areas")},
             {
-                "metric": "geolocation error median / p95 / max (m)",
+                "metric": "geolocation error median / p95 / max (m), to the imaged part",
                 "value": f"{_fmt(det.get('geoloc_median_m'))} / {_fmt(det.get('geoloc_p95_m'))} / "
                 f"{_fmt(det.get('geoloc_max_m'))}",
+            },
+            {
+                "metric": "geolocation error p95 (m), to the whole patch",
+                "value": _fmt(det.get("geoloc_whole_p95_m")),
             },
         ]
         if det.get("available")
