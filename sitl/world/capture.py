@@ -29,6 +29,16 @@ from sitl.world.errors import CaptureError
 
 CAPTURES_FILE = "captures.jsonl"
 JPEG_QUALITY = 92
+#: Full-resolution colour (4:4:4, no chroma subsampling), as survey cameras' finest JPEG
+#: modes: a 3 cm hopper is 3 px long at 30 m, and 4:2:0 would blur its black-and-yellow
+#: pattern into the sand (patch recall of a 25 /m² band, offline: 55 positive tiles at
+#: 4:4:4, 3 at 4:2:0).
+JPEG_PARAMS = [
+    cv2.IMWRITE_JPEG_QUALITY,
+    JPEG_QUALITY,
+    cv2.IMWRITE_JPEG_SAMPLING_FACTOR,
+    cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444,
+]
 
 
 @dataclass(frozen=True)
@@ -178,7 +188,7 @@ def write_capture(frames_dir: str | Path, record: CaptureRecord, image_rgb: np.n
             f"image {record.image_index}: expected (H, W, 3) uint8 RGB, got "
             f"{image_rgb.shape} {image_rgb.dtype}"
         )
-    ok, jpeg = cv2.imencode(".jpg", image_rgb[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    ok, jpeg = cv2.imencode(".jpg", image_rgb[:, :, ::-1], JPEG_PARAMS)
     if not ok:
         raise CaptureError(f"image {record.image_index}: JPEG encoding failed")
     out = io.BytesIO()
