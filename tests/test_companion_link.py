@@ -151,3 +151,22 @@ def test_garbage_is_counted_never_raised():
     link.poll(0.0)
     assert link.heartbeat is not None and link.heartbeat.mode == "OFFBOARD"
     assert link.stats.bad_frames >= 1
+
+
+def test_messages_are_stamped_when_they_arrived_not_when_they_were_read():
+    from flightstack.companion.supervisor import FlightConfig, Pilot
+
+    clock = FakeClock()
+    clock.t = 100.0
+    vehicle = ScriptedAutopilot(clock)
+    link = VehicleLink(vehicle, clock=clock)
+    pilot = Pilot(FlightConfig(), link, clock=clock)
+    imu = M.MAVLink_highres_imu_message(5_000_000, 0, 0, -9.8, 0, 0, 0, 0.2, 0, 0.4, 950, 0, 100,
+                                        25, 0x1FFF)  # fmt: skip
+    vehicle.queue(imu)
+    vehicle.waited_s = 0.004  # the transport saw it wait 4 ms in the socket
+    pilot.pump(0.0)
+    assert link.arrival_wall_s == pytest.approx(99.996)
+    assert pilot.vclock.latest_s == pytest.approx(5.0)
+    # Vehicle time at "now" counts the wait: 4 ms at the (default) speedup 1.
+    assert pilot.vclock.now(clock()) == pytest.approx(5.004)

@@ -98,3 +98,15 @@ def test_loop_timing_counts_ages_misses_and_gaps():
     assert s["max_setpoint_gap_ms"] == pytest.approx(32.0)
     assert s["within_one_period_pct"] == pytest.approx(75.0)
     assert s["estimate_age_ms_max"] == pytest.approx(25.0)
+
+
+def test_a_new_loop_has_run_its_controller_once_and_forgotten_it():
+    frame = load_airframe("iris")
+    warm = loop()
+    fresh = build_controller("asmc", frame).position  # never run
+    state = warm.estimate
+    setpoint = Setpoint(np.array([0.5, -0.2, -1.0]))
+    a = warm.position.update(state, setpoint, 0.01)
+    b = fresh.update(state, setpoint, 0.01)
+    assert a.q_frd_to_ned == pytest.approx(b.q_frd_to_ned)
+    assert a.thrust_n == pytest.approx(b.thrust_n)

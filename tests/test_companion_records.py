@@ -11,7 +11,12 @@ import pytest
 from flightstack import metrics
 from flightstack.companion.loop import ControlOutput
 from flightstack.companion.records import FlightCsv, TlogRecorder, read_flight_csv
-from flightstack.companion.report import timing_metrics, tracking_metrics, write_figures
+from flightstack.companion.report import (
+    aligned_truth,
+    timing_metrics,
+    tracking_metrics,
+    write_figures,
+)
 from flightstack.controllers import AttitudeTarget
 from flightstack.frames import quat_from_euler
 from flightstack.reference import Setpoint
@@ -90,3 +95,29 @@ def test_tlog_records_are_stamped_on_the_vehicle_clock(tmp_path):
     data = (tmp_path / "flight.tlog").read_bytes()
     first, second = int.from_bytes(data[:8], "big"), int.from_bytes(data[20:28], "big")
     assert second - first == 250_000
+
+
+def test_truth_logged_slower_than_the_rows_is_interpolated_to_each_rows_time():
+    def true_n(t: float) -> float:
+        return 0.3 * math.sin(2.0 * t)
+
+    def true_q(t: float) -> np.ndarray:
+        return quat_from_euler(0.0, 0.0, 0.5 * t)
+
+    log = FlightCsv()
+    for k in range(300):  # rows at 100 Hz, the latest true sample at 50 Hz
+        t = 10.0 + 0.01 * k
+        t_truth = 10.0 + 0.02 * (k // 2)
+        truth = VehicleState(np.array([true_n(t_truth), 0.0, -5.0]), q_frd_to_ned=true_q(t_truth))
+        log.write(output(t, 0.0, 0.05), "pattern", (t_truth, truth), 0.002, 0.003)
+    columns = log.columns()
+    aligned = aligned_truth(columns)
+    inside = np.isfinite(aligned["truth_n"])
+    assert inside.sum() == 299  # the last row is past the last true sample
+    exact = np.array([true_n(t) for t in columns["time_s"][inside]])
+    assert np.abs(aligned["truth_n"][inside] - exact).max() < 2e-4
+    yaw = 2.0 * np.arctan2(aligned["truth_qz"][inside], aligned["truth_qw"][inside])
+    assert np.abs(np.angle(np.exp(1j * (yaw - 0.5 * columns["time_s"][inside])))).max() < 1e-4
+    figures = tracking_metrics(columns, score_after_s=0.0)
+    assert figures["scored_samples"] == 299
+    assert figures["pos_rmse_m"] == pytest.approx(metrics.rmse(exact), abs=1e-4)

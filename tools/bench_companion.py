@@ -1,18 +1,22 @@
 """The companion computer's speed and loop timing.
 
-    python tools/bench_companion.py [--steps N] [--speedup 10] [--rate 100] [--trajectory hover]
-                                    [--instance 45] [--skip-flight]
+    python tools/bench_companion.py [--seconds S] [--speedup 10] [--rate 100] [--trajectory hover]
+                                    [--instance 70] [--flights N] [--realtime-priority P]
+                                    [--skip-flight]
 
 1. Control step: what the companion does per setpoint (feed the EKF the IMU samples since the
    last tick, the reference, the ASMC position loop, encoding SET_ATTITUDE_TARGET), timed on
    sensor readings recorded from an in-process flight at 100 Hz. Target: median <= 200 µs.
-2. A real flight: ``sitl --speedup K`` (its .tlog on) and ``flightstack fly --rate R`` over
-   UDP. From the companion's side: the share of setpoints sent within one period of their
-   estimate (target >= 99.9 %) and the longest gap between setpoints in vehicle ms (target
-   <= 250); from the vehicle's side: the longest gap between setpoints as received, in
-   simulation ms (its tlog is stamped in simulation time).
+2. ``--flights N`` real flights: ``sitl --speedup K`` (its .tlog on) and ``flightstack fly
+   --rate R`` over UDP. From the companion's side: the share of setpoints sent within one
+   period of their estimate (target >= 99.9 %), the estimate's age counting the time its
+   telemetry waited in the socket (kernel receive stamps), and the longest gap between
+   setpoints in vehicle ms (target <= 250); from the vehicle's side: the longest gap between
+   setpoints as received, in simulation ms (its tlog is stamped in simulation time). Each
+   flight's load average (1 min) is reported with it: the figures depend on the machine.
 
-The last line is one JSON object; its keys carry their units.
+The last line is one JSON object; its keys carry their units (``flights``: one object each,
+the top-level flight figures are the worst of them).
 """
 
 from __future__ import annotations
@@ -144,6 +148,7 @@ def fly(
             raise SystemExit(f"bench flight failed: {run.stderr.strip().splitlines()[-1:]}")
         summary = json.loads(run.stdout.strip().splitlines()[-1])
         return {
+            "load_avg_1min": round(os.getloadavg()[0], 2),
             "speedup": speedup,
             "realtime_priority": priority,
             "rate_hz": rate,
@@ -165,7 +170,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--speedup", type=float, default=10.0)
     parser.add_argument("--rate", type=float, default=100.0)
     parser.add_argument("--trajectory", default="hover")
-    parser.add_argument("--instance", type=int, default=45, help="sitl instance (40-49)")
+    parser.add_argument("--instance", type=int, default=70, help="sitl instance (70-79)")
+    parser.add_argument("--flights", type=int, default=1, help="flights to fly, one by one")
     parser.add_argument("--skip-flight", action="store_true", help="only the control step")
     parser.add_argument(
         "--realtime-priority", type=int, default=0, help="the companion's SCHED_FIFO priority"
@@ -178,19 +184,30 @@ def main(argv: list[str] | None = None) -> int:
         f"p99 {figures['control_step_us_p99']} µs (target median <= 200 µs)"
     )
     if not args.skip_flight:
-        flight = fly(
-            args.speedup, args.rate, args.trajectory, args.instance, args.realtime_priority
-        )
-        figures.update(flight)
-        print(
-            f"flight ({args.trajectory}) at --speedup {args.speedup:g}, {args.rate:g} Hz, "
-            f"SCHED_FIFO priority {args.realtime_priority}: "
-            f"{flight['setpoints']} setpoints, {flight['within_one_period_pct']} % within one "
-            f"period of their estimate (target >= 99.9 %), longest gap "
-            f"{flight['max_setpoint_gap_ms']} vehicle ms (target <= 250; as the vehicle "
-            f"received them: {flight['vehicle_max_setpoint_gap_ms']} ms), mean period "
-            f"{flight['period_ms_mean']} ms, {flight['deadline_misses']} deadline misses"
-        )
+        flights = []
+        for _ in range(args.flights):
+            flight = fly(
+                args.speedup, args.rate, args.trajectory, args.instance, args.realtime_priority
+            )
+            flights.append(flight)
+            print(
+                f"flight ({args.trajectory}) at --speedup {args.speedup:g}, {args.rate:g} Hz, "
+                f"SCHED_FIFO priority {args.realtime_priority}, load {flight['load_avg_1min']}: "
+                f"{flight['setpoints']} setpoints, {flight['within_one_period_pct']} % within "
+                f"one period of their estimate (target >= 99.9 %), longest gap "
+                f"{flight['max_setpoint_gap_ms']} vehicle ms (target <= 250; as the vehicle "
+                f"received them: {flight['vehicle_max_setpoint_gap_ms']} ms), mean period "
+                f"{flight['period_ms_mean']} ms, {flight['deadline_misses']} deadline misses"
+            )
+        worst = dict(flights[0])
+        for flight in flights[1:]:
+            for key, value in flight.items():
+                if key == "within_one_period_pct":
+                    worst[key] = min(worst[key], value)
+                elif key.endswith("gap_ms") or key.startswith("estimate_age"):
+                    worst[key] = max(worst[key], value)
+        figures.update(worst)
+        figures["flights"] = flights  # type: ignore[assignment]
     print(json.dumps(figures))
     return 0
 

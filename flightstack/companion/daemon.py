@@ -26,6 +26,7 @@ from flightstack.companion.jobs import TRAJECTORIES, JobParams, Waypoint, load_w
 from flightstack.companion.link import VehicleLink, open_transport
 from flightstack.companion.loop import collector_paused
 from flightstack.companion.report import timing_metrics, tracking_metrics
+from flightstack.companion.scheduling import request_realtime_priority, request_short_slice
 from flightstack.companion.supervisor import (
     DEFAULT_STREAMS,
     ESTIMATORS,
@@ -223,6 +224,7 @@ def run_flight(
     config = prepared.config
     if config.realtime_priority > 0:
         apply_realtime_priority(config.realtime_priority, events)
+    apply_short_slice(events)  # nothing to do if SCHED_FIFO was granted
     url = parse_vehicle_url(config.url)
     transport = open_transport(url)
     link = VehicleLink(transport, system_id=config.system_id, component_id=config.component_id)
@@ -243,14 +245,19 @@ def apply_realtime_priority(priority: int, events: Any) -> None:
     """Run this process under SCHED_FIFO ``priority`` (reliability.md §4: a time-shared
     Python loop on a busy computer is late by whole scheduler slices; a real-time one is
     not). Refused (no CAP_SYS_NICE): logged, and the flight goes on at normal priority."""
-    import os
-
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (PermissionError, OSError) as exc:
-        events("realtime_priority_refused", {"priority": priority, "error": str(exc)})
+    error = request_realtime_priority(priority)
+    if error is not None:
+        events("realtime_priority_refused", {"priority": priority, "error": error})
         return
     events("realtime_priority", {"priority": priority})
+
+
+def apply_short_slice(events: Any) -> None:
+    """The fair scheduler's shortest slice for this thread (``scheduling``): unprivileged,
+    it is what keeps a time-shared companion's setpoints flowing on a loaded computer."""
+    error = request_short_slice()
+    if error is not None:
+        events("short_slice_unavailable", {"error": error})
 
 
 def flight_summary(result: FlightResult, config: FlightConfig) -> dict[str, Any]:

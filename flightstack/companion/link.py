@@ -5,7 +5,8 @@ protocol logic below is unit-tested without sockets. What the link does, and whe
 comes from (reference/mavlink_px4.md):
 
 - MAVLink 2 framing (pymavlink's v20 dialect), robust parsing: bad bytes are counted, never
-  raised.
+  raised. The high-rate telemetry takes ``framing.FrameDecoder``'s fast path; pymavlink
+  parses everything else.
 - The autopilot is the first component 1 whose HEARTBEAT names a real autopilot (MAVSDK
   ``get_autopilot_id``: compid 1); the companion sends its own 1 Hz HEARTBEAT as an onboard
   controller with ``custom_mode`` 0 and no CUSTOM flag (MAVSDK decodes flight modes from any
@@ -23,6 +24,8 @@ from __future__ import annotations
 import math
 import select
 import socket
+import struct
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -31,6 +34,7 @@ from typing import Any, Protocol
 from pymavlink.dialects.v20 import common as mavlink2
 
 from flightstack.companion.errors import CommandFailed, LinkError
+from flightstack.companion.framing import FrameDecoder
 from flightstack.vehicle_url import VehicleUrl
 
 M = mavlink2
@@ -98,7 +102,9 @@ def mode_name(custom_mode: int) -> str:
 
 
 class Transport(Protocol):
-    """Bytes to and from the vehicle: datagrams (UDP) or stream chunks (TCP, serial)."""
+    """Bytes to and from the vehicle: datagrams (UDP) or stream chunks (TCP, serial). One
+    that knows sets ``waited_s``: how long the newest datagram of the last ``receive`` had
+    been waiting on this computer before it was read (``VehicleLink.arrival_wall_s``)."""
 
     def send(self, data: bytes) -> None: ...
 
@@ -122,6 +128,8 @@ class UdpTransport:
     def __init__(self, host: str, port: int, listen: bool) -> None:
         self._socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.remote: tuple[str, int] | None = None
+        self.waited_s = 0.0
+        self._stamped = _receive_timestamps(self._socket)
         try:
             if listen:
                 self._socket.bind((host, port))
@@ -146,19 +154,46 @@ class UdpTransport:
             if not ready:
                 return []
         out: list[bytes] = []
+        ancillary: list[tuple[int, int, bytes]] = []
         while len(out) < self.MAX_BATCH:
             try:
-                data, address = self._socket.recvfrom(self.MAX_DATAGRAM)
+                if self._stamped:
+                    data, ancillary, _, address = self._socket.recvmsg(
+                        self.MAX_DATAGRAM, _STAMP_SPACE
+                    )
+                else:
+                    data, address = self._socket.recvfrom(self.MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:  # ICMP port unreachable reported on a later call
                 continue
             self.remote = (address[0], address[1])
             out.append(data)
+        self.waited_s = 0.0
+        for level, kind, value in ancillary:  # the newest datagram's kernel receive time
+            if (level, kind) == (socket.SOL_SOCKET, SO_TIMESTAMPNS) and len(value) >= 16:
+                seconds, nanoseconds = _TIMESPEC.unpack_from(value)
+                self.waited_s = max(time.time() - (seconds + nanoseconds * 1e-9), 0.0)
         return out
 
     def close(self) -> None:
         self._socket.close()
+
+
+SO_TIMESTAMPNS = 35  # Linux: each datagram's receive time (CLOCK_REALTIME), ancillary data
+_TIMESPEC = struct.Struct("=qq")  # struct timespec on 64-bit Linux: tv_sec, tv_nsec
+_STAMP_SPACE = socket.CMSG_SPACE(_TIMESPEC.size) if hasattr(socket, "CMSG_SPACE") else 0
+
+
+def _receive_timestamps(sock: socket.socket) -> bool:
+    """Ask the kernel to stamp every datagram as it arrives (Linux); False where it cannot."""
+    if sys.platform != "linux" or not _STAMP_SPACE:
+        return False
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+    except OSError:
+        return False
+    return True
 
 
 class MavutilTransport:
@@ -263,10 +298,12 @@ class VehicleLink:
     def __post_init__(self) -> None:
         self.mav = M.MAVLink(_Sink(self), self.system_id, self.component_id)
         self.mav.robust_parsing = True
+        self.frames = FrameDecoder()
         self.target_system: int | None = None
         self.heartbeat: Heartbeat | None = None
         self.heartbeat_wall_s: float | None = None
         self.last_receive_wall_s: float | None = None
+        self.arrival_wall_s: float | None = None  # when the newest datagram arrived
         self._pending: list[PendingCommand] = []
         self._next_heartbeat_wall_s = -math.inf
 
@@ -283,12 +320,19 @@ class VehicleLink:
     def poll(self, timeout_s: float) -> list[Message]:
         """Receive for up to ``timeout_s``, parse, track heartbeat and acks, resend commands."""
         messages: list[Message] = []
-        for data in self.transport.receive(timeout_s):
-            try:
-                parsed = self.mav.parse_buffer(data) or []
-            except Exception:  # pymavlink raises assorted errors on hostile input
-                self.stats.bad_frames += 1
-                continue
+        datagrams = self.transport.receive(timeout_s)
+        if datagrams:
+            waited = getattr(self.transport, "waited_s", 0.0)
+            self.arrival_wall_s = self.clock() - waited
+        for data in datagrams:
+            parsed: list[Message] = []
+            if self.mav.buf_len() == 0:  # not inside a frame pymavlink is reassembling
+                parsed, data = self.frames.decode(data)
+            if data:
+                try:
+                    parsed += self.mav.parse_buffer(data) or []
+                except Exception:  # pymavlink raises assorted errors on hostile input
+                    self.stats.bad_frames += 1
             for message in parsed:
                 if message.get_type() == "BAD_DATA":
                     self.stats.bad_frames += 1

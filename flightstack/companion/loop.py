@@ -167,6 +167,16 @@ class ControlLoop:
         self._next_tick_s: float | None = None
         self._last_step_s: float | None = None
         self.fault: str | None = None
+        self.warm_up()
+
+    def warm_up(self) -> None:
+        """Run the position controller a few times on a hover, then forget it: its compiled
+        kernels load on the first calls (about 25 ms: a quarter of a second of vehicle time
+        at ``--speedup 10``), which must happen before the first setpoint, not between two."""
+        hover = VehicleState(np.array([0.0, 0.0, -1.0]))
+        for _ in range(3):
+            self.position.update(hover, Setpoint(hover.pos_ned_m), self.period_s)
+        self.position.reset()
 
     def feed(self, readings: SensorReadings) -> None:
         self.estimator.update(readings)

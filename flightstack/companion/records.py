@@ -91,7 +91,8 @@ class FlightCsv:
         self._diag_columns: list[str] | None = None
         self._clock = clock
         self._next_flush = clock() + FLUSH_PERIOD_S
-        self._rows: list[list[float]] = []
+        self._diag_keys: list[str] = []
+        self._rows: list[np.ndarray] = []
         self._phases: list[str] = []
 
     @property
@@ -110,32 +111,43 @@ class FlightCsv:
         estimate_age_s: float,
         lateness_s: float,
     ) -> None:
-        diag = _flat(out.diagnostics)
         if self._diag_columns is None:
-            self._diag_columns = list(diag)
+            self._diag_columns = list(_flat(out.diagnostics))
+            self._diag_keys = sorted(out.diagnostics)
             if self._file is not None:
                 self._writer.writerow(self.header)
         sp, est, tgt = out.setpoint, out.estimate, out.target
-        values = [out.time_s]
-        values += _nums(sp.pos_ned_m, sp.vel_ned_mps, [sp.yaw_rad])
-        values += _nums(est.pos_ned_m, est.vel_ned_mps, est.q_frd_to_ned)
         if truth is None:
-            values += [math.nan] * 11
+            true_part: tuple[np.ndarray, ...] = (_NO_TRUTH,)
         else:
             t_truth, s = truth
-            values += [t_truth, *_nums(s.pos_ned_m, s.vel_ned_mps, s.q_frd_to_ned)]
-        values += _nums(tgt.q_frd_to_ned, [out.thrust_normalised], tgt.body_rate_frd_radps)
-        values += [estimate_age_s * 1e3, lateness_s * 1e3]
-        values += [diag.get(c, math.nan) for c in self._diag_columns]
-        self._rows.append(values)
+            true_part = (np.array([t_truth]), s.pos_ned_m, s.vel_ned_mps, s.q_frd_to_ned)
+        row = np.concatenate(
+            ((out.time_s,), sp.pos_ned_m, sp.vel_ned_mps, (sp.yaw_rad,), est.pos_ned_m,
+             est.vel_ned_mps, est.q_frd_to_ned, *true_part, tgt.q_frd_to_ned,
+             (out.thrust_normalised,), tgt.body_rate_frd_radps,
+             (estimate_age_s * 1e3, lateness_s * 1e3), self._diagnostics(out.diagnostics)),
+            dtype=float,
+        )  # fmt: skip
+        self._rows.append(row)
         self._phases.append(phase)
         if self._file is not None:
-            text = [f"{v:.6f}" if math.isfinite(v) else "" for v in values]
-            self._writer.writerow([text[0], phase, *text[1:]])
+            self._file.write(_csv_line(row, phase))
             now = self._clock()
             if now >= self._next_flush:
                 self._file.flush()
                 self._next_flush = now + FLUSH_PERIOD_S
+
+    def _diagnostics(self, diagnostics: dict[str, float | np.ndarray]) -> np.ndarray:
+        """The diagnostics in the header's columns (NaN for any missing)."""
+        columns = self._diag_columns or []
+        if sorted(diagnostics) == self._diag_keys:
+            parts = [np.ravel(diagnostics[k]) for k in self._diag_keys]
+            flat = np.concatenate(parts) if parts else np.empty(0)
+            if flat.size == len(columns):
+                return flat
+        named = _flat(diagnostics)
+        return np.array([named.get(c, math.nan) for c in columns], dtype=float)
 
     def columns(self) -> dict[str, np.ndarray]:
         """The log so far as columns, as ``read_flight_csv`` returns them."""
@@ -150,11 +162,21 @@ class FlightCsv:
             self._file.close()
 
 
-def _nums(*arrays: object) -> list[float]:
-    values: list[float] = []
-    for a in arrays:
-        values += [float(v) for v in np.ravel(np.asarray(a, dtype=float))]
-    return values
+_NO_TRUTH = np.full(11, math.nan)
+
+
+def _csv_line(row: np.ndarray, phase: str) -> str:
+    """One CSV row as ``csv.writer`` writes it: the time, the phase, the numbers with six
+    decimals, empty where not finite (one ``%`` for a finite row: 64 numbers in 30 µs)."""
+    if any(c in phase for c in ',"\r\n'):
+        phase = '"' + phase.replace('"', '""') + '"'
+    values = row.tolist()
+    if np.isfinite(row).all():
+        numbers = (",%.6f" * (len(values) - 1)) % tuple(values[1:])
+    else:
+        numbers = "".join("," + (f"{v:.6f}" if math.isfinite(v) else "") for v in values[1:])
+    first = f"{values[0]:.6f}" if math.isfinite(values[0]) else ""
+    return f"{first},{phase}{numbers}\r\n"
 
 
 def read_flight_csv(path: str | Path) -> dict[str, np.ndarray]:

@@ -5,7 +5,10 @@ is ``metrics.rmse`` of the 3-D error between the flown position and the referenc
 pattern after ``score_after_s``; attitude RMSE is the RMS of the angle between the flown
 attitude and the attitude the position loop asked for (``2 acos |q·q_target|``), in degrees.
 "Flown" is the true state (HIL_STATE_QUATERNION) when the log has it, else the estimate,
-and ``metrics_against`` says which.
+and ``metrics_against`` says which. Each row logs the latest true sample and its time; the
+truth streams slower than the setpoints, so ``aligned_truth`` interpolates the samples to
+each row's own time (linear; quaternions normalised), and rows outside the samples' span
+are not scored.
 
 Loop timing from the same rows: a setpoint left at ``time_s + estimate_age_ms`` (vehicle
 time), so the gaps between setpoints, their share within one period of their estimate and
@@ -36,6 +39,36 @@ def has_truth(columns: dict[str, np.ndarray]) -> bool:
     return bool(np.isfinite(columns["truth_n"]).any())
 
 
+TRUTH_FIELDS = ("n", "e", "d", "vn", "ve", "vd", "qw", "qx", "qy", "qz")
+
+
+def aligned_truth(columns: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The log with its ``truth_*`` columns interpolated to each row's ``time_s`` from the
+    distinct true samples logged (their ``truth_time_s``); NaN where no two samples bracket
+    the row (module docstring)."""
+    stamps = columns.get("truth_time_s")
+    if stamps is None or not np.isfinite(stamps).any():
+        return columns
+    rows = np.flatnonzero(np.isfinite(stamps))
+    times, first = np.unique(stamps[rows], return_index=True)
+    samples = rows[first]
+    t = columns["time_s"]
+    out = dict(columns)
+    for name in TRUTH_FIELDS[:6]:
+        out[f"truth_{name}"] = np.interp(t, times, columns[f"truth_{name}"][samples],
+                                         left=np.nan, right=np.nan)  # fmt: skip
+    q = _quats(columns, "truth")[samples]
+    turns = np.where(np.sum(q[1:] * q[:-1], axis=1) < 0, -1.0, 1.0)
+    q[1:] *= np.cumprod(turns)[:, None]  # each sample on its predecessor's hemisphere
+    qi = np.column_stack([np.interp(t, times, q[:, i], left=np.nan, right=np.nan)
+                          for i in range(4)])  # fmt: skip
+    qi /= np.linalg.norm(qi, axis=1, keepdims=True)
+    for i, a in enumerate("wxyz"):
+        out[f"truth_q{a}"] = qi[:, i]
+    out["truth_time_s"] = np.where(np.isfinite(qi[:, 0]), t, np.nan)
+    return out
+
+
 def score_window(columns: dict[str, np.ndarray], score_after_s: float) -> np.ndarray:
     """Rows of the pattern from ``score_after_s`` after it began."""
     pattern = columns["phase"] == PATTERN
@@ -49,6 +82,7 @@ def tracking_metrics(
     columns: dict[str, np.ndarray], score_after_s: float = 5.0
 ) -> dict[str, float | int | str]:
     """Position/attitude RMSE and friends over the scored window (module docstring)."""
+    columns = aligned_truth(columns)
     window = score_window(columns, score_after_s)
     truth = has_truth(columns)
     flown = "truth" if truth else "est"
@@ -107,6 +141,7 @@ def write_figures(columns: dict[str, np.ndarray], out_dir: str | Path, title: st
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    columns = aligned_truth(columns)
     t = columns["time_s"] - columns["time_s"][0]
     truth = has_truth(columns)
     flown = "truth" if truth else "est"

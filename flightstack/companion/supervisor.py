@@ -74,22 +74,25 @@ from flightstack.vehicle_url import DEFAULT_VEHICLE_URL
 ESTIMATORS = ("kf", "none")
 HANDOVER_MODES = {"hold": "AUTO.LOITER", "land": "AUTO.LAND"}
 
-# Streams the companion asks for on its link (Hz; 0 switches a stream off). The IMU at the
-# vehicle's IMU rate and the truth at the same rate, so each tick sees the state of its own
-# instant; GPS_RAW_INT faster than the 10 Hz fixes so none waits long in the vehicle.
+# Streams the companion asks for on its link (Hz; 0 switches a stream off), the ones nobody
+# here reads switched off first. The IMU at the vehicle's IMU rate (the estimator and the
+# loop's clock); GPS_RAW_INT faster than the 10 Hz fixes so none waits long in the vehicle;
+# the true state, for the records only, at 50 Hz: the report interpolates it to each
+# setpoint's time (``report.aligned_truth``), and at 250 Hz it was as many messages to parse
+# as the IMU.
 DEFAULT_STREAMS: dict[str, float] = {
-    "HIGHRES_IMU": 250.0,
-    "GPS_RAW_INT": 50.0,
-    "HIL_STATE_QUATERNION": 250.0,
-    "SYS_STATUS": 5.0,
-    "EXTENDED_SYS_STATE": 5.0,
-    "HOME_POSITION": 0.5,
-    "LOCAL_POSITION_NED": 10.0,
     "ATTITUDE": 0.0,
     "ATTITUDE_QUATERNION": 0.0,
     "GLOBAL_POSITION_INT": 0.0,
+    "LOCAL_POSITION_NED": 0.0,
     "ALTITUDE": 0.0,
     "VFR_HUD": 0.0,
+    "HIGHRES_IMU": 250.0,
+    "GPS_RAW_INT": 50.0,
+    "HIL_STATE_QUATERNION": 50.0,
+    "SYS_STATUS": 5.0,
+    "EXTENDED_SYS_STATE": 5.0,
+    "HOME_POSITION": 0.5,
 }
 # A silence shorter than this (wall seconds) is never taken for a lost link: a SITL vehicle
 # running faster than real time stalls now and then on a loaded computer, and while it
@@ -287,8 +290,11 @@ class Pilot:
     def pump(self, timeout_s: float) -> None:
         messages = self.link.poll(timeout_s)
         wall = self.clock()
+        # The messages are stamped at their arrival, not after they waited to be read: the
+        # vehicle clock, and each setpoint's estimate age, count the wait.
+        arrival = self.link.arrival_wall_s if messages else None
         for message in messages:
-            self._handle(message, wall)
+            self._handle(message, wall if arrival is None else arrival)
             if self._tap is not None:
                 self._tap.append(message)
         self._tick()

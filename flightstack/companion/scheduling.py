@@ -1,0 +1,56 @@
+"""How the kernel schedules the companion process: what keeps its loop on time on a busy CPU.
+
+On a loaded computer a time-shared process that wakes for a datagram can wait for the task
+on its CPU to use up its slice (Linux's EEVDF scheduler: milliseconds), and the vehicle's
+telemetry queues meanwhile; at ``--speedup 10`` a few such waits in a row are a
+quarter of a second of vehicle time without setpoints (reference/reliability.md §4).
+
+- ``request_short_slice``: ask for the fair scheduler's shortest slice, 0.1 ms
+  (``sched_setattr`` with ``sched_runtime`` under SCHED_OTHER, Linux >= 6.12). It needs no
+  privilege and takes no CPU time from anyone: a waking task with a shorter slice than the
+  running one preempts it at once. Older kernels take the call and ignore the slice.
+- ``request_realtime_priority``: SCHED_FIFO, above every time-shared task (CAP_SYS_NICE).
+
+Both return None when done, else why not, for the caller to log; neither raises.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import platform
+import struct
+
+SHORT_SLICE_NS = 100_000  # the kernel's minimum custom slice
+# sched_setattr's syscall number per architecture (asm-generic 274 for the newer ones).
+_SCHED_SETATTR = {"x86_64": 314, "aarch64": 274, "arm64": 274, "riscv64": 274, "armv7l": 380}
+# struct sched_attr, SCHED_ATTR_SIZE_VER0: size, policy, flags, nice, priority, runtime,
+# deadline, period.
+_SCHED_ATTR = struct.Struct("=IIQiIQQQ")
+SCHED_OTHER = 0
+
+
+def request_short_slice(slice_ns: int = SHORT_SLICE_NS) -> str | None:
+    """This thread on the fair scheduler's ``slice_ns`` slice, its nice value kept (nothing
+    to do for a real-time thread)."""
+    number = _SCHED_SETATTR.get(platform.machine())
+    if number is None or not hasattr(os, "sched_getscheduler"):
+        return f"no sched_setattr on {platform.system()} {platform.machine()}"
+    if os.sched_getscheduler(0) != SCHED_OTHER:
+        return None  # SCHED_FIFO/RR preempt time-shared tasks anyway
+    nice = os.getpriority(os.PRIO_PROCESS, 0)
+    attr = _SCHED_ATTR.pack(_SCHED_ATTR.size, SCHED_OTHER, 0, nice, 0, slice_ns, 0, 0)
+    buffer = ctypes.create_string_buffer(attr, _SCHED_ATTR.size)
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.syscall(number, 0, buffer, 0) != 0:
+        return os.strerror(ctypes.get_errno())
+    return None
+
+
+def request_realtime_priority(priority: int) -> str | None:
+    """This process under SCHED_FIFO ``priority`` (1-99)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError, AttributeError) as exc:
+        return str(exc)
+    return None
