@@ -3,7 +3,11 @@ the confirmation rule, the progress line, port checks, capture records."""
 
 import io
 import math
+import os
 import socket
+import subprocess
+import sys
+import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -257,3 +261,34 @@ def test_a_new_run_replaces_only_an_earlier_runs_products(tmp_path):
     with pytest.raises(OutDirError, match="frames from something other than a survey"):
         prepare_out_dir(foreign)
     assert (foreign / "frames").is_dir()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_a_started_vehicle_ends_when_the_survey_process_dies(tmp_path):
+    # A parent that starts a long-lived child the survey's way, then dies by SIGKILL.
+    script = (
+        "import sys, time; from pathlib import Path;"
+        "from flightstack.survey.vehicle import VehicleProcess;"
+        "v = VehicleProcess.start([sys.executable, '-c', 'import time; time.sleep(60)'],"
+        f" Path({str(tmp_path / 'v.log')!r})); print(v.pid, flush=True); time.sleep(60)"
+    )
+    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    child = int(parent.stdout.readline())
+    parent.kill()
+    parent.wait()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and _alive(child):
+        time.sleep(0.05)
+    assert not _alive(child)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie (exited, not yet reaped by init) counts as gone
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False

@@ -6,6 +6,7 @@ command, which lands the vehicle before it stops the process (SIGTERM, then SIGK
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import socket
@@ -15,6 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from flightstack.survey.scenario import Scenario, ScenarioError
+
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
 def instance_ports(instance: int) -> list[tuple[str, int, str]]:
@@ -90,6 +93,13 @@ def sitl_command(scenario: Scenario, area_file: Path, frames: Path, logs: Path) 
     ]
 
 
+def _end_with_parent() -> None:
+    """In the child before exec: SIGTERM when the survey process dies, however it dies
+    (Linux ``prctl(PR_SET_PDEATHSIG)``), so that no vehicle outlives a killed survey."""
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
 @dataclass
 class VehicleProcess:
     """A started ``sitl`` process and the file its output goes to."""
@@ -107,6 +117,7 @@ class VehicleProcess:
                 stdout=log,
                 stderr=subprocess.STDOUT,
                 start_new_session=True,
+                preexec_fn=_end_with_parent,
             )
         return cls(process, log_path)
 
