@@ -122,8 +122,13 @@ def test_ctrl_c_lands_stops_everything_and_keeps_what_was_found(tmp_path):
     assert "INCOMPLETE" in page
     assert (out / "detections" / "detections.jsonl").is_file()
     assert busy_ports(51) == []
-    for pid in set(children) | set(pids_in(stderr)):
-        assert not alive(pid), f"pid {pid} still alive after Ctrl-C"
+    # Helpers such as multiprocessing's resource tracker end when they see the survey's end:
+    # a moment later on a loaded computer.
+    left = set(children) | set(pids_in(stderr))
+    deadline = time.monotonic() + 5.0
+    while (left := {pid for pid in left if alive(pid)}) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not left, f"still alive after Ctrl-C: {sorted(left)}"
 
 
 def test_ports_in_use_are_refused_before_anything_starts(tmp_path):
