@@ -10,9 +10,12 @@ positive tiles that touch (within ``link_m``) are merged into one infested-area 
 
 Support: a merged area is reported as a patch only when at least ``MIN_SUPPORT_TILES``
 positive tiles make it, i.e. two adjacent positive tiles of one frame or the same ground
-seen positive in two frames (overlapping tiles of different frames link the same way). A
-lone positive tile in a lone frame is a *point detection* (``point_detections``): kept,
-with half its tile's confidence, but not a patch; most are isolated false positives.
+seen positive in two frames (overlapping tiles of different frames link the same way), and
+one of them is sure (``MIN_PEAK_CONFIDENCE``): hysteresis thresholding as in Canny's edge
+detector, a confident seed grown through the tiles above the decision threshold. Other
+areas are *point detections* (``point_detections``): kept, with half their best tile's
+confidence, but not patches; most are isolated false positives (in the default survey
+every true patch had a tile of 0.96 or more, every false area none above 0.7).
 
 Density per patch: the CNN is binary, so the number of insects comes from the pixels of
 its positive tiles: dark or saturated compact blobs of locust size against the local
@@ -45,6 +48,8 @@ from mission.cnn import INPUT_PX, CnnError
 DEFAULT_LINK_M = 0.5
 #: Positive tiles an area needs before it is reported as a patch.
 MIN_SUPPORT_TILES = 2
+#: The confidence one of them needs (the module's notes).
+MIN_PEAK_CONFIDENCE = 0.9
 #: Confidence of an unsupported (point) detection, relative to its tile's.
 POINT_CONFIDENCE_FACTOR = 0.5
 
@@ -186,7 +191,7 @@ class Patch:
     patch_id: int
     polygon_ne_m: Polygon
     detections: list[TileDetection] = field(default_factory=list)
-    #: False for a point detection (fewer than ``MIN_SUPPORT_TILES`` positive tiles).
+    #: False for a point detection (too few tiles, or none sure: the module's notes).
     supported: bool = True
 
     @property
@@ -380,14 +385,18 @@ def merge_detections(
     detections: Sequence[TileDetection],
     link_m: float = DEFAULT_LINK_M,
     min_support: int = MIN_SUPPORT_TILES,
+    min_peak: float = MIN_PEAK_CONFIDENCE,
 ) -> list[Patch]:
     """Merge positive-tile footprints that overlap or lie within ``link_m`` into patches.
 
     The polygon of a patch is the union of its tiles' footprints (the infested area as the
-    camera resolved it). Only areas of at least ``min_support`` positive tiles are patches
-    (see the module's notes); patch ids run from 1 in order of first detection.
+    camera resolved it). Only areas of at least ``min_support`` positive tiles, one of at
+    least ``min_peak`` confidence, are patches (see the module's notes); patch ids run from
+    1 in order of first detection.
     """
-    groups = [g for g in _merge_groups(detections, link_m) if g.support >= min_support]
+    groups = [
+        g for g in _merge_groups(detections, link_m) if _is_patch(g, min_support, min_peak)
+    ]
     for patch_id, patch in enumerate(groups, start=1):
         patch.patch_id = patch_id
     return groups
@@ -397,14 +406,21 @@ def point_detections(
     detections: Sequence[TileDetection],
     link_m: float = DEFAULT_LINK_M,
     min_support: int = MIN_SUPPORT_TILES,
+    min_peak: float = MIN_PEAK_CONFIDENCE,
 ) -> list[Patch]:
-    """The areas ``merge_detections`` does not report: fewer than ``min_support`` positive
-    tiles (``supported`` False, low confidence), ids from 1 in order of detection."""
-    groups = [g for g in _merge_groups(detections, link_m) if g.support < min_support]
+    """The areas ``merge_detections`` does not report (``supported`` False, half their
+    best tile's confidence), ids from 1 in order of detection."""
+    groups = [
+        g for g in _merge_groups(detections, link_m) if not _is_patch(g, min_support, min_peak)
+    ]
     for patch_id, patch in enumerate(groups, start=1):
         patch.patch_id = patch_id
         patch.supported = False
     return groups
+
+
+def _is_patch(group: Patch, min_support: int, min_peak: float) -> bool:
+    return group.support >= min_support and max(d.confidence for d in group.detections) >= min_peak
 
 
 def _merge_groups(detections: Sequence[TileDetection], link_m: float) -> list[Patch]:

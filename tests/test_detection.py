@@ -122,6 +122,11 @@ def test_overlapping_frames_merge_into_one_patch():
     assert len(point_detections([detection(0, 0, 1), detection(2.2, 0, 1)])) == 2
     # The same ground positive in two frames is support too.
     assert len(merge_detections([detection(0, 0, 1), detection(0.2, 0.1, 2)])) == 1
+    # Support without a sure tile is two weak tiles: a point detection, not a patch.
+    weak = [detection(0, 0, 1, conf=0.6), detection(1.4, 0, 1, conf=0.7)]
+    assert merge_detections(weak) == []
+    assert [p.confidence for p in point_detections(weak)] == [pytest.approx(0.35)]
+    assert len(merge_detections([*weak, detection(0, 1.4, 1, conf=0.95)])) == 1
 
 
 @pytest.fixture(scope="module")
