@@ -136,6 +136,20 @@ def _allocate(control, mix, effectiveness, u_min, u_max, speed_max, unallocated)
     return speeds
 
 
+@njit(cache=True)
+def _allocate_wrench(thrust, torque, scale, control, mix, effectiveness, u_min, u_max,
+                     speed_max, unallocated):  # fmt: skip
+    """``_allocate`` of the wrench (thrust N, torques N m) normalised by ``scale`` into
+    ``control``: one compiled call per allocation."""
+    control[0] = thrust * scale[0]
+    for k in range(3):
+        control[1 + k] = torque[k] * scale[1 + k]
+    return _allocate(control, mix, effectiveness, u_min, u_max, speed_max, unallocated)
+
+
+_F64 = np.dtype(np.float64)
+
+
 @dataclass(frozen=True)
 class Saturation:
     """Which axes (thrust, roll, pitch, yaw) the last allocation could not deliver, by sign.
@@ -196,21 +210,12 @@ class Allocator:
 
     def rotor_speeds(self, thrust_n: float, torque_frd_nm: np.ndarray) -> np.ndarray:
         """Rotor speed commands (rad/s) within the limits; non-finite demands give NaN speeds."""
-        c = self._control
-        s = self._scale
-        c[0] = thrust_n * s[0]
-        c[1] = torque_frd_nm[0] * s[1]
-        c[2] = torque_frd_nm[1] * s[2]
-        c[3] = torque_frd_nm[2] * s[3]
-        return _allocate(
-            c,
-            self._mix,
-            self._effectiveness,
-            self._u_min,
-            self._u_max,
-            self._speed_max,
-            self._unallocated,
-        )
+        if type(torque_frd_nm) is not np.ndarray or torque_frd_nm.dtype != _F64:
+            torque_frd_nm = np.asarray(torque_frd_nm, dtype=float)
+        return _allocate_wrench(
+            float(thrust_n), torque_frd_nm, self._scale, self._control, self._mix,
+            self._effectiveness, self._u_min, self._u_max, self._speed_max, self._unallocated,
+        )  # fmt: skip
 
     @property
     def saturation(self) -> Saturation:

@@ -37,6 +37,15 @@ def _inputs_ok(cmd, wind, force):
     return _first_bad(cmd, False) < 0 and _first_bad(wind, True) < 0 and _first_bad(force, True) < 0
 
 
+@njit(cache=True)
+def _checked_steps(x, cmd, wind, force, params, dt, steps, scratch, imu_sums):
+    """``dynamics.rk4_steps`` if the inputs pass ``_inputs_ok`` (one compiled call for the
+    control period), else -1 with nothing done."""
+    if not _inputs_ok(cmd, wind, force):
+        return -1
+    return dynamics.rk4_steps(x, cmd, wind, force, params, dt, steps, scratch, imu_sums)
+
+
 def check_vector(name: str, values: np.ndarray, size: int, allow_negative: bool = True) -> None:
     """Raise ``InvalidInput`` naming ``name`` unless ``values`` is ``size`` finite floats."""
     if values.shape != (size,):
@@ -88,6 +97,9 @@ class Plant:
         self._scratch = np.zeros((5, dynamics.STATE_SIZE))
         self._x = np.zeros(dynamics.STATE_SIZE)
         self._inputs = (np.zeros(dynamics.NUM_ROTORS), _ZERO3, _ZERO3)
+        x = self._x
+        self._view = VehicleState(x[dynamics.POS], x[dynamics.VEL], x[dynamics.QUAT],
+                                  x[dynamics.OMEGA])  # fmt: skip
         self.reset(state)
 
     @property
@@ -112,6 +124,12 @@ class Plant:
             x[dynamics.QUAT].copy(),
             x[dynamics.OMEGA].copy(),
         )
+
+    @property
+    def state_view(self) -> VehicleState:
+        """The state as views of the plant's own vector, without copies: it changes with
+        every step, so only for a reader that is done with it before the next one."""
+        return self._view
 
     @property
     def rotor_speeds_radps(self) -> np.ndarray:
@@ -163,13 +181,15 @@ class Plant:
         cmd = np.asarray(rotor_cmd_radps, dtype=float)
         wind = np.asarray(wind_ned_mps, dtype=float)
         force = np.asarray(force_ext_ned_n, dtype=float)
-        if not (cmd.shape == (dynamics.NUM_ROTORS,) and _inputs_ok(cmd, wind, force)):
+        bad = -1
+        if cmd.shape == (dynamics.NUM_ROTORS,) and wind.shape == force.shape == (3,):
+            bad = _checked_steps(
+                self._x, cmd, wind, force, self.params, self.dt_s, steps, self._scratch, imu_sums
+            )
+        if bad < 0:  # refused: say which input is wrong
             check_vector("rotor_cmd_radps", cmd, dynamics.NUM_ROTORS, allow_negative=False)
             check_vector("wind_ned_mps", wind, 3)
             check_vector("force_ext_ned_n", force, 3)
-        bad = dynamics.rk4_steps(
-            self._x, cmd, wind, force, self.params, self.dt_s, steps, self._scratch, imu_sums
-        )
         self._vel_before_step = None
         self._finish_steps(steps, bad, cmd, wind, force)
 

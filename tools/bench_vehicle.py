@@ -2,9 +2,11 @@
 how well ``--speedup 10`` holds simulation time to ten times the wall clock with a live
 MAVSDK client while the vehicle flies its mission.
 
-    python tools/bench_vehicle.py [--skip-speedup]
+    python tools/bench_vehicle.py [--skip-speedup] [--instance N] [--cold]
 
-The last line is one JSON object with ``headless_rtf`` and ``speedup10_error_pct``.
+The last line is one JSON object with ``headless_rtf`` and ``speedup10_error_pct``. The
+headless figure is the steady-state speed: a short warm-up flight first loads the compiled
+kernels from numba's cache.
 """
 
 from __future__ import annotations
@@ -29,16 +31,37 @@ from sitl.vehicle.simulator import Simulator, SimulatorConfig
 PLAN = Path(__file__).resolve().parents[1] / "mission" / "plans" / "demo.plan"
 
 
-def headless_rtf() -> dict[str, float]:
-    """Fly the demo plan flat out; both PX4 links encode every stream into loopback pipes."""
+def _headless_vehicle() -> tuple[VehicleRunner, list[Link]]:
+    """A vehicle whose two PX4 links encode every stream into loopback pipes, unpaced."""
     sim = Simulator(SimulatorConfig())
     links = [
         Link("onboard", LoopbackTransport.pair()[0], 1, rates_hz=dict(ONBOARD_RATES_HZ)),
         Link("gcs", LoopbackTransport.pair()[0], 1, rates_hz=dict(GCS_RATES_HZ)),
     ]
-    server = VehicleServer(sim, links)
+    return VehicleRunner(sim, VehicleServer(sim, links), Pacer(0.0)), links
+
+
+def warm_up(flight_s: float = 3.0) -> None:
+    """The first seconds of the mission on a vehicle of its own: numba loads each compiled
+    kernel from its on-disk cache at the kernel's first call (~0.4 s in all), a one-off
+    start-up cost kept out of the speed figure."""
+    runner, _ = _headless_vehicle()
+    sim, autopilot = runner.sim, runner.sim.autopilot
+    autopilot.mission.replace(load_plan(PLAN).items)
+    runner.run(lambda: not autopilot.commander.arming_failures(
+        autopilot.health(sim.time_s), sim.time_s), 60.0)  # fmt: skip
+    autopilot.command(400, (1.0,), sim.time_s)
+    autopilot.command(300, (0.0,), sim.time_s)
+    runner.run(lambda: False, flight_s)
+
+
+def headless_rtf(warm: bool = True) -> dict[str, float]:
+    """Fly the demo plan flat out (after ``warm_up``), every stream encoded on both links."""
+    if warm:
+        warm_up()
+    runner, links = _headless_vehicle()
     cpu_started = time.process_time()  # the machine may be shared: CPU time says more
-    report = fly_plan(VehicleRunner(sim, server, Pacer(0.0)), load_plan(PLAN).items)
+    report = fly_plan(runner, load_plan(PLAN).items)
     cpu_s = time.process_time() - cpu_started
     sent = sum(link.stats.sent for link in links)
     return {
@@ -51,7 +74,7 @@ def headless_rtf() -> dict[str, float]:
     }
 
 
-async def _watch_sim_time_in_flight(seconds: float) -> tuple[float, float]:
+async def _watch_sim_time_in_flight(seconds: float, instance: int) -> tuple[float, float]:
     """Arm, start the vehicle's mission and compare HIGHRES_IMU time with the wall clock."""
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
@@ -60,7 +83,7 @@ async def _watch_sim_time_in_flight(seconds: float) -> tuple[float, float]:
 
     config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     async with Mavsdk(config) as sdk:
-        await sdk.add_any_connection("udpin://0.0.0.0:14548")
+        await sdk.add_any_connection(f"udpin://0.0.0.0:{14540 + instance}")
         drone = await sdk.first_autopilot(timeout_s=20.0)
         if drone is None:
             raise RuntimeError("MAVSDK found no autopilot")
@@ -80,14 +103,15 @@ async def _watch_sim_time_in_flight(seconds: float) -> tuple[float, float]:
     raise RuntimeError("telemetry stopped")
 
 
-def speedup10_error(seconds: float = 10.0) -> dict[str, float]:
+def speedup10_error(seconds: float = 10.0, instance: int = 8) -> dict[str, float]:
     """The demo mission flown at ``--speedup 10`` while MAVSDK watches."""
     process = subprocess.Popen(
-        [sys.executable, "-m", "sitl", "--instance", "8", "--speedup", "10", "--plan", str(PLAN)],
+        [sys.executable, "-m", "sitl", "--instance", str(instance), "--speedup", "10", "--plan",
+         str(PLAN)],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
     try:
-        wall, sim = asyncio.run(_watch_sim_time_in_flight(seconds))
+        wall, sim = asyncio.run(_watch_sim_time_in_flight(seconds, instance))
     finally:
         process.terminate()
         process.wait(timeout=10)
@@ -101,15 +125,19 @@ def speedup10_error(seconds: float = 10.0) -> dict[str, float]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--skip-speedup", action="store_true", help="headless figure only")
+    parser.add_argument("--instance", type=int, default=8, help="SITL instance for --speedup")
+    parser.add_argument(
+        "--cold", action="store_true", help="no warm-up: kernel loading counts in the figure"
+    )
     args = parser.parse_args(argv)
-    figures = headless_rtf()
+    figures = headless_rtf(warm=not args.cold)
     print(
         f"headless mission: {figures['headless_sim_s']} s simulated in "
         f"{figures['headless_wall_s']} s = {figures['headless_rtf']}x real time "
         f"({figures['headless_messages_per_sim_s']} MAVLink messages per simulated second)"
     )
     if not args.skip_speedup:
-        figures.update(speedup10_error())
+        figures.update(speedup10_error(instance=args.instance))
         print(
             f"--speedup 10 with a live MAVSDK client: {figures['speedup10_achieved']}x "
             f"({figures['speedup10_error_pct']} % off)"

@@ -163,17 +163,23 @@ def centroid_weights(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 @njit(cache=True)
 def _centroid(level, out_mf, w_num, w_den):
-    """Centroid of the aggregated set max_k min(level[k], μ_k(y)) on the output grid."""
+    """Centroid of the aggregated set max_k min(level[k], μ_k(y)) on the output grid.
+
+    The aggregation runs label by label over the whole grid (a loop the compiler
+    vectorises); max and min are exact, so the order changes no bit of the result."""
+    grid_n = w_num.shape[0]
+    agg = np.zeros(grid_n)
+    for k in range(level.shape[0]):
+        lk = level[k]
+        mf = out_mf[k]
+        for g in range(grid_n):
+            v = min(lk, mf[g])
+            agg[g] = v if v > agg[g] else agg[g]
     num = 0.0
     den = 0.0
-    for g in range(w_num.shape[0]):
-        a = 0.0
-        for k in range(level.shape[0]):
-            v = min(level[k], out_mf[k, g])
-            if v > a:
-                a = v
-        num += a * w_num[g]
-        den += a * w_den[g]
+    for g in range(grid_n):
+        num += agg[g] * w_num[g]
+        den += agg[g] * w_den[g]
     return num / den
 
 

@@ -454,6 +454,9 @@ class SlidingModePosition:
         scal[kn.SC_MASS] = self.mass_kg
         scal[kn.SC_VMAX] = gains.max_approach_speed_mps
         scal[kn.SC_TILT] = gains.max_tilt_rad
+        law, _, *fuzzy = self.surface.kernel_args()[2:]
+        # ``kernels.position_step``'s arguments after the surface state: fixed, so one tuple.
+        self._kernel_constants = (law, scal, self.drag_nspm, *fuzzy)
         self.reset()
 
     def reset(self) -> None:
@@ -473,14 +476,13 @@ class SlidingModePosition:
             sp.vel_ned_mps, sp.acc_ned_mps2, sp.jerk_ned_mps3,
         ):  # fmt: skip
             q_d, rate_ff = np.empty(4), np.empty(3)
-            primed, state, law, scal, *fuzzy = surface.kernel_args()
             try:
                 thrust = kn.position_step(  # type: ignore[call-arg]  # numba's stub
                     estimate.pos_ned_m, estimate.vel_ned_mps, estimate.q_frd_to_ned,
                     setpoint.pos_ned_m, setpoint.vel_ned_mps, setpoint.acc_ned_mps2,
                     setpoint.jerk_ned_mps3, setpoint.yaw_rad, setpoint.yaw_rate_radps, dt_s,
-                    primed, self._saturated, state, law, scal, self.drag_nspm, *fuzzy, q_d,
-                    rate_ff,
+                    surface._primed, self._saturated, surface._state, *self._kernel_constants,
+                    q_d, rate_ff,
                 )  # fmt: skip
             except TypeError:  # arrays numba cannot take (e.g. object dtype): the reference
                 return self._update_reference(estimate, setpoint, dt_s)
@@ -556,6 +558,9 @@ class SlidingModeAttitude:
         self.rot_drag = np.array(airframe.rotational_drag_nmspr)
         self.gains = gains
         self.surface = SurfaceChannels(gains.attitude, gains.switching_att)
+        law, scal, *fuzzy = self.surface.kernel_args()[2:]
+        # ``kernels.attitude_step``'s arguments after the surface state: fixed, so one tuple.
+        self._kernel_constants = (law, scal, self.inertia, self.rot_drag, *fuzzy)
         self.reset()
 
     def reset(self) -> None:
@@ -573,12 +578,11 @@ class SlidingModeAttitude:
             target.body_rate_frd_radps,
         ):  # fmt: skip
             torque = np.empty(3)
-            primed, state, law, scal, *fuzzy = surface.kernel_args()
             try:
                 ok = kn.attitude_step(  # type: ignore[call-arg]  # numba's stub
                     estimate.q_frd_to_ned, estimate.omega_frd_radps, target.q_frd_to_ned,
-                    target.thrust_n, target.body_rate_frd_radps, dt_s, primed, state, law,
-                    scal, self.inertia, self.rot_drag, *fuzzy, torque,
+                    target.thrust_n, target.body_rate_frd_radps, dt_s, surface._primed,
+                    surface._state, *self._kernel_constants, torque,
                 )  # fmt: skip
             except TypeError:  # arrays numba cannot take (e.g. object dtype): the reference
                 return self._update_reference(estimate, target, dt_s)

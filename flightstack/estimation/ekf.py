@@ -268,11 +268,27 @@ def _carry_offsets(offsets, pos0, vel0, q0, pos, vel, q):  # type: ignore[no-unt
 
 
 @njit(cache=True)
-def _output(pos, vel, q, offsets):  # type: ignore[no-untyped-def]
-    """The output predictor's state: filter state plus the offsets (rows pos, vel, att)."""
-    q_out = quat_multiply(_quat_exp(offsets[2]), q)
-    q_out /= math.sqrt(q_out[0] ** 2 + q_out[1] ** 2 + q_out[2] ** 2 + q_out[3] ** 2)
-    return pos + offsets[0], vel + offsets[1], q_out
+def _output(pos, vel, q, offsets, pos_out, vel_out, q_out):  # type: ignore[no-untyped-def]
+    """The output predictor's state into the ``*_out`` arrays: filter state plus the offsets
+    (rows pos, vel, att)."""
+    q_new = quat_multiply(_quat_exp(offsets[2]), q)
+    q_new /= math.sqrt(q_new[0] ** 2 + q_new[1] ** 2 + q_new[2] ** 2 + q_new[3] ** 2)
+    for k in range(3):
+        pos_out[k] = pos[k] + offsets[0, k]
+        vel_out[k] = vel[k] + offsets[1, k]
+    for k in range(4):
+        q_out[k] = q_new[k]
+
+
+def _finite3(values: np.ndarray) -> np.ndarray | None:
+    """``finite_array(values, 3)``, its common case (a float64 3-vector) first: the IMU
+    samples come at 250 Hz."""
+    if type(values) is np.ndarray and values.dtype == _F64 and values.shape == (3,):
+        return values if math.isfinite(values[0] + values[1] + values[2]) else None
+    return finite_array(values, 3)
+
+
+_F64 = np.dtype(np.float64)
 
 
 def _wrap_pi(a: float) -> float:
@@ -507,7 +523,8 @@ class Ekf:
         """The output: filter state plus the decaying correction offsets (module docstring)."""
         if not self.initialised:
             return self._raw.state
-        pos, vel, q = _output(self.pos_ned_m, self.vel_ned_mps, self.q_frd_to_ned, self._offsets)
+        pos, vel, q = np.empty(3), np.empty(3), np.empty(4)
+        _output(self.pos_ned_m, self.vel_ned_mps, self.q_frd_to_ned, self._offsets, pos, vel, q)
         return VehicleState(pos, vel, q, self._body_rates())
 
     @property
@@ -601,14 +618,14 @@ class Ekf:
     def _imu(self, imu: ImuSample) -> None:
         if not self._accept("imu", imu.time_s, lag=False):
             return
-        accel, gyro = finite_array(imu.accel_frd_mps2, 3), finite_array(imu.gyro_frd_radps, 3)
+        accel, gyro = _finite3(imu.accel_frd_mps2), _finite3(imu.gyro_frd_radps)
         if accel is None or gyro is None:
             self.stats.rejected_bad["imu"] += 1
             return
         prev_time = self._last_time["imu"]
         self._last_time["imu"] = imu.time_s
         self._gyro_dt_s = imu.time_s - prev_time if math.isfinite(prev_time) else None
-        self._gyro_sum = self._gyro_sum + gyro
+        self._gyro_sum += gyro  # a fresh array since the last read of ``state``
         self._gyro_count += 1
         prev_gyro, prev_accel = self._last_gyro, self._last_accel
         self._last_gyro, self._last_accel = gyro, accel
@@ -756,7 +773,7 @@ class Ekf:
     def _mag(self, mag: MagSample) -> None:
         if not self._accept("mag", mag.time_s):
             return
-        field_b = finite_array(mag.field_frd_ga, 3)
+        field_b = _finite3(mag.field_frd_ga)
         if field_b is None:
             self.stats.rejected_bad["mag"] += 1
             return

@@ -8,13 +8,14 @@ random payloads, unknown messages) are counted and dropped: they never raise.
 from __future__ import annotations
 
 import struct
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 from numba import njit
 from pymavlink.dialects.v20 import common as mavlink2
 
+from sitl.mavlink.codec import PayloadCodec
 from sitl.mavlink.transport import Address, Transport
 
 _HEADER_V2 = struct.Struct("<BBBBBBBHB")
@@ -55,6 +56,16 @@ def pack_payload(message: mavlink2.MAVLink_message, mav: mavlink2.MAVLink) -> by
     return payload
 
 
+def frame_payload(
+    payload: bytes, msg_id: int, crc_extra: int, seq: int, src_system: int, src_component: int
+) -> bytes:
+    """The unsigned MAVLink 2 frame of a (trimmed) ``payload``: header, payload, checksum."""
+    header = _HEADER_V2.pack(
+        253, len(payload), 0, 0, seq, src_system, src_component, msg_id & 0xFFFF, msg_id >> 16
+    )
+    return header + payload + _CRC.pack(x25_crc(header[1:] + payload, crc_extra))
+
+
 def frame_v2(
     message: mavlink2.MAVLink_message, mav: mavlink2.MAVLink, payload: bytes | None = None
 ) -> bytes:
@@ -66,16 +77,12 @@ def frame_v2(
     plen = len(payload)
     msg_id = message._header.msgId
     seq, src_system, src_component = mav.seq, mav.srcSystem, mav.srcComponent
-    header = _HEADER_V2.pack(
-        253, plen, 0, 0, seq, src_system, src_component, msg_id & 0xFFFF, msg_id >> 16
-    )
-    crc = x25_crc(header[1:] + payload, message.crc_extra)
-    frame = header + payload + _CRC.pack(crc)
+    frame = frame_payload(payload, msg_id, message.crc_extra, seq, src_system, src_component)
     message._payload = payload
     message._header = mavlink2.MAVLink_header(msg_id, 0, 0, plen, seq, src_system,
                                               src_component)  # fmt: skip
     message._msgbuf = bytearray(frame)
-    message._crc = crc
+    message._crc = _CRC.unpack_from(frame, len(frame) - 2)[0]
     return frame
 
 
@@ -172,11 +179,28 @@ class Link:
             mav.send(message)
             return
         # What MAVLink.send does, with the frame packed by frame_v2.
-        frame = frame_v2(message, mav, payload)
+        self._sent(frame_v2(message, mav, payload))
+
+    def send_payload(self, codec: PayloadCodec, fields: Sequence[Any], payload: bytes) -> None:
+        """Frame and send the message of ``fields``, packed by ``codec`` into ``payload``
+        (packed once for every link), without a pymavlink message object."""
+        mav = self.mav
+        if mav.signing.sign_outgoing or mav.send_callback is not None:
+            mav.send(codec.message(fields))
+            return
+        self._sent(
+            frame_payload(
+                payload, codec.msg_id, codec.crc_extra, mav.seq, mav.srcSystem, mav.srcComponent
+            )
+        )
+
+    def _sent(self, frame: bytes) -> None:
+        """Send ``frame`` and account for it as ``MAVLink.send`` does."""
         self.transport.send(frame)
         self.stats.sent += 1
         if self.recorder is not None:
             self.recorder(frame)
+        mav = self.mav
         mav.seq = (mav.seq + 1) & 0xFF
         mav.total_packets_sent += 1
         mav.total_bytes_sent += len(frame)

@@ -21,7 +21,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from flightstack.frames import yaw_of
 from flightstack.reference import Setpoint
 from sitl.mavlink import telemetry
-from sitl.mavlink.link import Link, pack_payload
+from sitl.mavlink.link import Link
 from sitl.mavlink.mission_protocol import MissionServer
 from sitl.vehicle import navigator as nav
 from sitl.vehicle.commander import CommandResult
@@ -219,8 +219,7 @@ class VehicleServer:
         """Send whatever is due on each link now: streams, events, queued parameters."""
         sim = self.sim
         autopilot = sim.autopilot
-        events = autopilot.pop_events()
-        texts = [telemetry.statustext(int(e.severity), e.text) for e in events]
+        events_out = [telemetry.statustext(int(e.severity), e.text) for e in autopilot.pop_events()]
         changed = False
         if autopilot.nav_events:
             for event in autopilot.nav_events:
@@ -232,26 +231,25 @@ class VehicleServer:
                 elif isinstance(event, nav.MissionFinished):
                     changed = True  # mission_state turns COMPLETE: say so now, not in 1 s
             autopilot.nav_events.clear()
-        reached = [M.MAVLink_mission_item_reached_message(seq) for seq, _ in self._reached]
         if self._reached:
+            events_out += [M.MAVLink_mission_item_reached_message(seq) for seq, _ in self._reached]
             self._reached = [(s, n - 1) for s, n in self._reached if n > 1]
         for missions in self.missions:
             changed |= missions.clear_changed()
-        images = sim.captured_images() if sim.camera is not None else []
-        captured = [telemetry.camera_image_captured(i) for i in images]
+        if sim.camera is not None:
+            events_out += [telemetry.camera_image_captured(i) for i in sim.captured_images()]
         time_s = sim.time_s
-        due = [(link, link.due(time_s)) for link in self.links]
+        due = [link.due(time_s) for link in self.links]
         if self._param_queue:
             self._send_queued_params(limit=50)
-        if not (texts or reached or captured or changed or any(names for _, names in due)):
+        if not (events_out or changed or any(due)):
             return  # nothing to say: skip building the snapshot
-        snapshot = sim.snapshot()
-        events_out = texts + reached + captured
+        snapshot = sim.live_snapshot()
         if changed:
             events_out.append(telemetry.mission_current(snapshot))
-        # A message due on several links is built and packed once; only headers differ.
-        built: dict[object, tuple[mavlink2.MAVLink_message, bytes] | None] = {}
-        for index, (link, names) in enumerate(due):
+        # A stream due on several links is packed once; only the headers differ.
+        built: dict[object, tuple[telemetry.StreamSpec, telemetry.Fields, bytes] | None] = {}
+        for index, (link, names) in enumerate(zip(self.links, due, strict=True)):
             for message in events_out:
                 link.send(message)
             for name in names:
@@ -259,10 +257,10 @@ class VehicleServer:
                 if name == "HIGHRES_IMU":
                     key = self._highres_imu_key(index, snapshot)
                 if key not in built:
-                    built[key] = self._build(name, key, snapshot, link)
+                    built[key] = self._pack_stream(name, key, snapshot)
                 entry = built[key]
                 if entry is not None:
-                    link.send(entry[0], entry[1])
+                    link.send_payload(entry[0].codec, entry[1], entry[2])
 
     def _highres_imu_key(self, index: int, snapshot: telemetry.VehicleSnapshot) -> object:
         """Whether this link has seen the current mag and baro samples in a HIGHRES_IMU (PX4
@@ -274,16 +272,18 @@ class VehicleServer:
         return ("HIGHRES_IMU", mag_s != seen_mag, baro_s != seen_baro)
 
     @staticmethod
-    def _build(
-        name: str, key: object, snapshot: telemetry.VehicleSnapshot, link: Link
-    ) -> tuple[mavlink2.MAVLink_message, bytes] | None:
+    def _pack_stream(
+        name: str, key: object, snapshot: telemetry.VehicleSnapshot
+    ) -> tuple[telemetry.StreamSpec, telemetry.Fields, bytes] | None:
+        """The stream's spec, field values and payload now; None if it has nothing yet."""
+        spec = telemetry.STREAMS[name]
         if isinstance(key, tuple):
-            message = telemetry.highres_imu(snapshot, key[1], key[2])
+            fields = telemetry.highres_imu_fields(snapshot, key[1], key[2])
         else:
-            message = telemetry.BUILDERS[name](snapshot)
-        if message is None:
+            fields = spec.fields(snapshot)
+        if fields is None:
             return None
-        return message, pack_payload(message, link.mav)
+        return spec, fields, spec.codec.pack(fields)
 
     def _send_queued_params(self, limit: int) -> None:
         params = self.sim.autopilot.params

@@ -8,8 +8,9 @@ MAVLink scalings live here and nowhere else.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import cached_property
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
@@ -19,6 +20,7 @@ from flightstack.frames import quat_to_euler
 from flightstack.geodetic import Home, ned_to_geodetic
 from flightstack.measurements import BaroSample, GpsFix, ImuSample, MagSample
 from flightstack.state import VehicleState
+from sitl.mavlink.codec import PayloadCodec
 
 M = mavlink2
 
@@ -40,6 +42,29 @@ PX4_CAPABILITIES = (
 FLIGHT_SW_VERSION = (
     (1 << 24) | (15 << 16) | (0 << 8) | 255
 )  # 1.15.0, FIRMWARE_VERSION_TYPE_OFFICIAL
+
+
+class _OncePerSnapshot:
+    """``functools.cached_property`` without its lock (Python 3.11 takes a lock at every
+    first read; a snapshot is read by one thread): computed at the first read, then a plain
+    instance attribute."""
+
+    def __init__(self, compute: Callable[[Any], Any]) -> None:
+        self._compute = compute
+        self._name = compute.__name__
+        self.__doc__ = compute.__doc__
+
+    def __get__(self, instance: object, owner: type | None = None) -> Any:
+        if instance is None:
+            return self
+        value = instance.__dict__[self._name] = self._compute(instance)
+        return value
+
+
+if TYPE_CHECKING:
+    from functools import cached_property
+else:
+    cached_property = _OncePerSnapshot
 
 
 @dataclass
@@ -78,6 +103,12 @@ class VehicleSnapshot:
         """The estimate's (lat_deg, lon_deg, alt_m AMSL), converted once per snapshot."""
         return ned_to_geodetic(self.estimate.pos_ned_m, self.home)
 
+    @cached_property
+    def euler(self) -> tuple[float, float, float]:
+        """The estimate's (roll, pitch, yaw) in radians, converted once per snapshot."""
+        roll, pitch, yaw = quat_to_euler(self.estimate.q_frd_to_ned).tolist()
+        return roll, pitch, yaw
+
     @property
     def time_boot_ms(self) -> int:
         return int(self.time_s * 1e3) & 0xFFFFFFFF
@@ -95,54 +126,54 @@ def _heading_cdeg(yaw_rad: float) -> int:
     return int(round(math.degrees(yaw_rad) % 360.0 * 100)) % 36000
 
 
-def heartbeat(s: VehicleSnapshot) -> MAVLink_message:
-    return M.MAVLink_heartbeat_message(
+# Each stream's field values, in the order of the pymavlink message's constructor: the one
+# definition of what a message says. ``STREAMS`` packs them straight into payloads (the
+# vehicle's streams); the builders below make pymavlink messages of the same values.
+Fields = tuple[Any, ...]
+
+
+def heartbeat_fields(s: VehicleSnapshot) -> Fields:
+    return (
         M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, s.base_mode, s.custom_mode, s.system_status, 3
-    )
-
-
-def autopilot_version(system_id: int) -> MAVLink_message:
-    return M.MAVLink_autopilot_version_message(
-        PX4_CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x26AC, 0x0011,
-        0x4C4F43555354 + system_id,
     )  # fmt: skip
 
 
-def attitude(s: VehicleSnapshot) -> MAVLink_message:
-    roll, pitch, yaw = quat_to_euler(s.estimate.q_frd_to_ned)
-    p, q, r = s.estimate.omega_frd_radps
-    return M.MAVLink_attitude_message(s.time_boot_ms, roll, pitch, yaw, p, q, r)
+def attitude_fields(s: VehicleSnapshot) -> Fields:
+    roll, pitch, yaw = s.euler
+    p, q, r = s.estimate.omega_frd_radps.tolist()
+    return (s.time_boot_ms, roll, pitch, yaw, p, q, r)
 
 
-def attitude_quaternion(s: VehicleSnapshot) -> MAVLink_message:
-    w, x, y, z = s.estimate.q_frd_to_ned
-    p, q, r = s.estimate.omega_frd_radps
-    return M.MAVLink_attitude_quaternion_message(s.time_boot_ms, w, x, y, z, p, q, r, [0, 0, 0, 0])
+def attitude_quaternion_fields(s: VehicleSnapshot) -> Fields:
+    w, x, y, z = s.estimate.q_frd_to_ned.tolist()
+    p, q, r = s.estimate.omega_frd_radps.tolist()
+    return (s.time_boot_ms, w, x, y, z, p, q, r, _NO_OFFSET_Q)
 
 
-def local_position_ned(s: VehicleSnapshot) -> MAVLink_message:
-    (n, e, d), (vn, ve, vd) = s.estimate.pos_ned_m, s.estimate.vel_ned_mps
-    return M.MAVLink_local_position_ned_message(s.time_boot_ms, n, e, d, vn, ve, vd)
+def local_position_ned_fields(s: VehicleSnapshot) -> Fields:
+    n, e, d = s.estimate.pos_ned_m.tolist()
+    vn, ve, vd = s.estimate.vel_ned_mps.tolist()
+    return (s.time_boot_ms, n, e, d, vn, ve, vd)
 
 
-def global_position_int(s: VehicleSnapshot) -> MAVLink_message:
+def global_position_int_fields(s: VehicleSnapshot) -> Fields:
     lat, lon, alt = s.geodetic
-    vn, ve, vd = (int(round(v * 100)) for v in s.estimate.vel_ned_mps)
-    yaw = quat_to_euler(s.estimate.q_frd_to_ned)[2]
-    return M.MAVLink_global_position_int_message(
+    vn, ve, vd = (int(round(v * 100)) for v in s.estimate.vel_ned_mps.tolist())
+    yaw = s.euler[2]
+    return (
         s.time_boot_ms, _deg_e7(lat), _deg_e7(lon), int(round(alt * 1000)),
         int(round(-s.estimate.pos_ned_m[2] * 1000)), vn, ve, vd, _heading_cdeg(yaw),
     )  # fmt: skip
 
 
-def gps_raw_int(s: VehicleSnapshot) -> MAVLink_message | None:
+def gps_raw_int_fields(s: VehicleSnapshot) -> Fields | None:
     fix = s.gps
     if fix is None:
         return None
     vn, ve = fix.vel_ned_mps[0], fix.vel_ned_mps[1]
     ground_speed = math.hypot(vn, ve)
     cog = _heading_cdeg(math.atan2(ve, vn)) if ground_speed > 0.2 else 65535
-    return M.MAVLink_gps_raw_int_message(
+    return (
         int(round(fix.time_s * 1e6)), fix.fix_type, _deg_e7(fix.lat_deg), _deg_e7(fix.lon_deg),
         int(round(fix.alt_m * 1000)), min(int(round(fix.eph_m * 100)), 65534),
         min(int(round(fix.epv_m * 100)), 65534), int(round(ground_speed * 100)), cog,
@@ -161,9 +192,9 @@ HIGHRES_IMU_BARO_FIELDS = (1 << 9) | (1 << 11) | (1 << 12)  # abs pressure, alt,
 HIGHRES_IMU_ALL_FIELDS = 0x1FFF  # every flag, diff pressure (bit 10) included
 
 
-def highres_imu(
+def highres_imu_fields(
     s: VehicleSnapshot, mag_updated: bool | None = None, baro_updated: bool | None = None
-) -> MAVLink_message | None:
+) -> Fields | None:
     """HIGHRES_IMU; ``mag_updated`` / ``baro_updated`` say whether the link has a sample it
     has not reported yet (None: whether there is one at all, as for a one-off request)."""
     if s.imu is None:
@@ -186,39 +217,40 @@ def highres_imu(
             fields |= HIGHRES_IMU_BARO_FIELDS
     else:
         pressure_hpa = pressure_alt = temperature = 0.0
-    return M.MAVLink_highres_imu_message(
+    return (
         int(round(s.imu.time_s * 1e6)), ax, ay, az, gx, gy, gz, mx, my, mz, pressure_hpa, 0.0,
         pressure_alt, temperature, fields, 0,
     )  # fmt: skip
 
 
-def altitude(s: VehicleSnapshot) -> MAVLink_message:
+def altitude_fields(s: VehicleSnapshot) -> Fields:
     local = -float(s.estimate.pos_ned_m[2])
     amsl = s.home.alt_m + local
-    return M.MAVLink_altitude_message(s.time_usec, amsl, amsl, local, local, math.nan, math.nan)
+    return (s.time_usec, amsl, amsl, local, local, math.nan, math.nan)
 
 
-def vfr_hud(s: VehicleSnapshot) -> MAVLink_message:
+def vfr_hud_fields(s: VehicleSnapshot) -> Fields:
     vel = s.estimate.vel_ned_mps
-    yaw = quat_to_euler(s.estimate.q_frd_to_ned)[2]
+    yaw = s.euler[2]
     heading = int(round(math.degrees(yaw) % 360.0)) % 360
     throttle = int(round(100 * min(max(s.thrust_fraction, 0.0), 1.0)))
     alt_amsl = s.home.alt_m - float(s.estimate.pos_ned_m[2])
-    return M.MAVLink_vfr_hud_message(
-        s.airspeed_mps, float(np.hypot(vel[0], vel[1])), heading, throttle, alt_amsl, -float(vel[2])
-    )
-
-
-def home_position(s: VehicleSnapshot) -> MAVLink_message:
-    h = s.home
-    return M.MAVLink_home_position_message(
-        _deg_e7(h.lat_deg), _deg_e7(h.lon_deg), int(round(h.alt_m * 1000)), 0.0, 0.0, 0.0,
-        [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, s.time_usec,
+    return (
+        s.airspeed_mps, float(np.hypot(vel[0], vel[1])), heading, throttle, alt_amsl,
+        -float(vel[2]),
     )  # fmt: skip
 
 
-def sys_status(s: VehicleSnapshot) -> MAVLink_message:
-    return M.MAVLink_sys_status_message(
+def home_position_fields(s: VehicleSnapshot) -> Fields:
+    h = s.home
+    return (
+        _deg_e7(h.lat_deg), _deg_e7(h.lon_deg), int(round(h.alt_m * 1000)), 0.0, 0.0, 0.0,
+        _IDENTITY_Q, 0.0, 0.0, 0.0, s.time_usec,
+    )  # fmt: skip
+
+
+def sys_status_fields(s: VehicleSnapshot) -> Fields:
+    return (
         s.sensors_present, s.sensors_enabled, s.sensors_health, 0,
         int(round(s.battery_voltage_v * 1000)), int(round(s.battery_current_a * 100)),
         int(round(100 * s.battery_remaining)), 0, 0, 0, 0, 0, 0,
@@ -228,34 +260,150 @@ def sys_status(s: VehicleSnapshot) -> MAVLink_message:
 CELL_COUNT_FOR_REPORT = 4  # BATTERY_STATUS carries per-cell voltages; the rest are UINT16_MAX
 
 
-def battery_status(s: VehicleSnapshot) -> MAVLink_message:
+def battery_status_fields(s: VehicleSnapshot) -> Fields:
     cell_mv = int(round(s.battery_voltage_v * 1000 / CELL_COUNT_FOR_REPORT))
     voltages = [cell_mv] * CELL_COUNT_FOR_REPORT + [65535] * (10 - CELL_COUNT_FOR_REPORT)
-    return M.MAVLink_battery_status_message(
+    return (
         0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767, voltages,
         int(round(s.battery_current_a * 100)), int(round(s.battery_consumed_mah)), -1,
         int(round(100 * s.battery_remaining)),
     )  # fmt: skip
 
 
-def extended_sys_state(s: VehicleSnapshot) -> MAVLink_message:
-    return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, s.landed_state)
+def extended_sys_state_fields(s: VehicleSnapshot) -> Fields:
+    return (M.MAV_VTOL_STATE_UNDEFINED, s.landed_state)
 
 
-def mission_current(s: VehicleSnapshot) -> MAVLink_message:
+def mission_current_fields(s: VehicleSnapshot) -> Fields:
     total = s.mission_total if s.mission_total > 0 else 65535
-    return M.MAVLink_mission_current_message(s.mission_seq, total, s.mission_state, 0)
+    return (s.mission_seq, total, s.mission_state, 0)
 
 
-def hil_state_quaternion(s: VehicleSnapshot) -> MAVLink_message:
+def hil_state_quaternion_fields(s: VehicleSnapshot) -> Fields:
     """The TRUE state, for evaluation (not what the autopilot believes)."""
     t = s.truth
     lat, lon, alt = ned_to_geodetic(t.pos_ned_m, s.home)
     vn, ve, vd = (int(round(v * 100)) for v in t.vel_ned_mps)
-    return M.MAVLink_hil_state_quaternion_message(
+    return (
         s.time_usec, [float(v) for v in t.q_frd_to_ned], *(float(w) for w in t.omega_frd_radps),
         _deg_e7(lat), _deg_e7(lon), int(round(alt * 1000)), vn, ve, vd, 0, 0, 0, 0, 0,
     )  # fmt: skip
+
+
+_NO_OFFSET_Q = (0.0, 0.0, 0.0, 0.0)  # ATTITUDE_QUATERNION.repr_offset_q: none
+_IDENTITY_Q = (1.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class StreamSpec:
+    """One telemetry stream: its field values from a snapshot, and their packing."""
+
+    fields: Callable[[VehicleSnapshot], Fields | None]
+    codec: PayloadCodec
+
+    def message(self, s: VehicleSnapshot) -> MAVLink_message | None:
+        """The pymavlink message of the stream now (None: nothing to report yet)."""
+        values = self.fields(s)
+        return None if values is None else self.codec.message(values)
+
+
+def _spec(fields: Callable[[VehicleSnapshot], Fields | None], cls: type) -> StreamSpec:
+    return StreamSpec(fields, PayloadCodec(cls))
+
+
+# Telemetry streams by message name.
+STREAMS = {
+    "HEARTBEAT": _spec(heartbeat_fields, M.MAVLink_heartbeat_message),
+    "ATTITUDE": _spec(attitude_fields, M.MAVLink_attitude_message),
+    "ATTITUDE_QUATERNION": _spec(attitude_quaternion_fields, M.MAVLink_attitude_quaternion_message),
+    "LOCAL_POSITION_NED": _spec(local_position_ned_fields, M.MAVLink_local_position_ned_message),
+    "GLOBAL_POSITION_INT": _spec(global_position_int_fields, M.MAVLink_global_position_int_message),
+    "GPS_RAW_INT": _spec(gps_raw_int_fields, M.MAVLink_gps_raw_int_message),
+    "HIGHRES_IMU": _spec(highres_imu_fields, M.MAVLink_highres_imu_message),
+    "ALTITUDE": _spec(altitude_fields, M.MAVLink_altitude_message),
+    "VFR_HUD": _spec(vfr_hud_fields, M.MAVLink_vfr_hud_message),
+    "HOME_POSITION": _spec(home_position_fields, M.MAVLink_home_position_message),
+    "SYS_STATUS": _spec(sys_status_fields, M.MAVLink_sys_status_message),
+    "BATTERY_STATUS": _spec(battery_status_fields, M.MAVLink_battery_status_message),
+    "EXTENDED_SYS_STATE": _spec(extended_sys_state_fields, M.MAVLink_extended_sys_state_message),
+    "MISSION_CURRENT": _spec(mission_current_fields, M.MAVLink_mission_current_message),
+    "HIL_STATE_QUATERNION": _spec(
+        hil_state_quaternion_fields, M.MAVLink_hil_state_quaternion_message
+    ),
+}
+
+
+def heartbeat(s: VehicleSnapshot) -> MAVLink_message:
+    return M.MAVLink_heartbeat_message(*heartbeat_fields(s))
+
+
+def autopilot_version(system_id: int) -> MAVLink_message:
+    return M.MAVLink_autopilot_version_message(
+        PX4_CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x26AC, 0x0011,
+        0x4C4F43555354 + system_id,
+    )  # fmt: skip
+
+
+def attitude(s: VehicleSnapshot) -> MAVLink_message:
+    return M.MAVLink_attitude_message(*attitude_fields(s))
+
+
+def attitude_quaternion(s: VehicleSnapshot) -> MAVLink_message:
+    return M.MAVLink_attitude_quaternion_message(*attitude_quaternion_fields(s))
+
+
+def local_position_ned(s: VehicleSnapshot) -> MAVLink_message:
+    return M.MAVLink_local_position_ned_message(*local_position_ned_fields(s))
+
+
+def global_position_int(s: VehicleSnapshot) -> MAVLink_message:
+    return M.MAVLink_global_position_int_message(*global_position_int_fields(s))
+
+
+def gps_raw_int(s: VehicleSnapshot) -> MAVLink_message | None:
+    fields = gps_raw_int_fields(s)
+    return None if fields is None else M.MAVLink_gps_raw_int_message(*fields)
+
+
+def highres_imu(
+    s: VehicleSnapshot, mag_updated: bool | None = None, baro_updated: bool | None = None
+) -> MAVLink_message | None:
+    """HIGHRES_IMU (``highres_imu_fields``)."""
+    fields = highres_imu_fields(s, mag_updated, baro_updated)
+    return None if fields is None else M.MAVLink_highres_imu_message(*fields)
+
+
+def altitude(s: VehicleSnapshot) -> MAVLink_message:
+    return M.MAVLink_altitude_message(*altitude_fields(s))
+
+
+def vfr_hud(s: VehicleSnapshot) -> MAVLink_message:
+    return M.MAVLink_vfr_hud_message(*vfr_hud_fields(s))
+
+
+def home_position(s: VehicleSnapshot) -> MAVLink_message:
+    return M.MAVLink_home_position_message(*home_position_fields(s))
+
+
+def sys_status(s: VehicleSnapshot) -> MAVLink_message:
+    return M.MAVLink_sys_status_message(*sys_status_fields(s))
+
+
+def battery_status(s: VehicleSnapshot) -> MAVLink_message:
+    return M.MAVLink_battery_status_message(*battery_status_fields(s))
+
+
+def extended_sys_state(s: VehicleSnapshot) -> MAVLink_message:
+    return M.MAVLink_extended_sys_state_message(*extended_sys_state_fields(s))
+
+
+def mission_current(s: VehicleSnapshot) -> MAVLink_message:
+    return M.MAVLink_mission_current_message(*mission_current_fields(s))
+
+
+def hil_state_quaternion(s: VehicleSnapshot) -> MAVLink_message:
+    """The TRUE state, for evaluation (not what the autopilot believes)."""
+    return M.MAVLink_hil_state_quaternion_message(*hil_state_quaternion_fields(s))
 
 
 @dataclass(frozen=True)

@@ -181,13 +181,20 @@ class Gps:
     def sample(self, time_s: float, truth: VehicleState) -> GpsFix | None:
         """Fix at ``time_s`` if one is due, else None. Call it every plant step, so the
         receiver sees the truth history it needs for the latency."""
-        pos = require_vector3("truth.pos_ned_m", truth.pos_ned_m).copy()
-        vel = require_vector3("truth.vel_ned_mps", truth.vel_ned_mps).copy()
-        dt = self._clock.tick(time_s)  # validates time_s and its monotonicity
-        self._remember(float(time_s), pos, vel)
-        if dt is None:
-            return None
-        pos_d, vel_d = self._delayed_truth(float(time_s))
+        if self.delay_s == 0.0:  # no latency: no history, the truth of now when a fix is due
+            dt = self._clock.tick(time_s)  # validates time_s and its monotonicity
+            if dt is None:
+                return None
+            pos_d = require_vector3("truth.pos_ned_m", truth.pos_ned_m).copy()
+            vel_d = require_vector3("truth.vel_ned_mps", truth.vel_ned_mps).copy()
+        else:
+            pos = require_vector3("truth.pos_ned_m", truth.pos_ned_m).copy()
+            vel = require_vector3("truth.vel_ned_mps", truth.vel_ned_mps).copy()
+            dt = self._clock.tick(time_s)  # validates time_s and its monotonicity
+            self._remember(float(time_s), pos, vel)
+            if dt is None:
+                return None
+            pos_d, vel_d = self._delayed_truth(float(time_s))
 
         tau = self.noise.markov_time_constant_s
         if self._markov_ned_m is None:

@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass, fields
 
 import numpy as np
+from numba import njit
 
 from flightstack.checks import require_non_negative, require_positive, require_vector3
 from flightstack.measurements import ImuSample
@@ -94,17 +95,38 @@ class _BiasedWhiteNoise:
         # Drawn at the first sample, not here, so reset() consumes no random numbers.
         self._turn_on: np.ndarray | None = None
 
-    def step(self, dt_s: float) -> np.ndarray:
+    def add_to(self, sums: np.ndarray, count: int, dt_s: float, out: np.ndarray) -> None:
+        """``out`` = ``sums / count`` plus this sample's noise: white noise, the turn-on bias
+        and the bias after ``dt_s`` (drawn from the generator in that order, as ever)."""
+        rng = self._rng
         if self._turn_on is None:
-            self._turn_on = self._turn_on_sigma * self._rng.standard_normal(3)
+            self._turn_on = self._turn_on_sigma * rng.standard_normal(3)
+        phi = 1.0
+        sigma_bd = 0.0
+        bias_normals = _NO_DRAWS
         if dt_s > 0.0:
             phi = math.exp(-dt_s / self._tau_s)
             sigma_bd = self._random_walk * math.sqrt(
                 self._tau_s / 2.0 * -math.expm1(-2.0 * dt_s / self._tau_s)
             )
-            self.bias = phi * self.bias + sigma_bd * self._rng.standard_normal(3)
-        white = self._sigma_white * self._rng.standard_normal(3)
-        return self.bias + self._turn_on + white
+            bias_normals = rng.standard_normal(3)
+        white_normals = rng.standard_normal(3)
+        _mean_plus_noise(sums, count, self.bias, self._turn_on, phi, sigma_bd, bias_normals,
+                         self._sigma_white, white_normals, out)  # fmt: skip
+
+
+_NO_DRAWS = np.empty(0)
+
+
+@njit(cache=True)
+def _mean_plus_noise(sums, count, bias, turn_on, phi, sigma_bd, bias_normals, sigma_white,
+                     white_normals, out):  # type: ignore[no-untyped-def]  # fmt: skip
+    """``_BiasedWhiteNoise.add_to``'s arithmetic, in place on ``bias`` and ``out``: the bias
+    b = φ b + σ_bd n when ``bias_normals`` holds draws, then mean + (b + turn-on + σ_w n)."""
+    for i in range(3):
+        if bias_normals.shape[0] > 0:
+            bias[i] = phi * bias[i] + sigma_bd * bias_normals[i]
+        out[i] = sums[i] / count + ((bias[i] + turn_on[i]) + sigma_white * white_normals[i])
 
 
 class Imu:
@@ -187,9 +209,10 @@ class Imu:
         dt = self._clock.tick(time_s)
         if dt is None:
             return None
-        mean = self._sums / self._offered
-        self._sums[:] = 0.0
+        sums = self._sums
+        gyro, accel = np.empty(3), np.empty(3)
+        self._gyro.add_to(sums[3:], self._offered, dt, gyro)  # gyro first: the draws' order
+        self._accel.add_to(sums[:3], self._offered, dt, accel)
+        sums[:] = 0.0
         self._offered = 0
-        gyro = mean[3:] + self._gyro.step(dt)
-        accel = mean[:3] + self._accel.step(dt)
         return ImuSample(float(time_s), accel, gyro)

@@ -17,6 +17,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from flightstack.checks import (
     require_non_negative,
@@ -88,16 +89,40 @@ class Magnetometer:
         if dt is None:
             return None  # nothing to read: the truth is checked only when it is used
         q = np.asarray(truth.q_frd_to_ned, dtype=float)
-        if q.shape != (4,) or not np.all(np.isfinite(q)):
+        # One sum: finite iff every component is (a unit quaternion cannot overflow it).
+        if q.shape != (4,) or not math.isfinite(q[0] + q[1] + q[2] + q[3]):
             raise ValueError(f"truth.q_frd_to_ned must be a finite 4-vector, got {q!r}")
         n = self.noise
+        phi = 1.0
+        sigma_bd = 0.0
+        bias_normals = _NO_DRAWS
         if dt > 0.0:
             tau = n.bias_correlation_time_s
             phi = math.exp(-dt / tau)
             sigma_bd = n.bias_random_walk_ga_rthz_per_s * math.sqrt(
                 tau / 2.0 * -math.expm1(-2.0 * dt / tau)
             )
-            self.bias_frd_ga = phi * self.bias_frd_ga + sigma_bd * self._rng.standard_normal(3)
-        field_frd = rotate_world_to_body(q, self.field_ned_ga)
-        white = self._sigma_white * self._rng.standard_normal(3)
-        return MagSample(float(time_s), field_frd + self.bias_frd_ga + self._hard_iron + white)
+            bias_normals = self._rng.standard_normal(3)
+        white_normals = self._rng.standard_normal(3)
+        self.bias_frd_ga = bias = self.bias_frd_ga.copy()  # a new array, as ever
+        field = np.empty(3)
+        _reading(q, self.field_ned_ga, bias, phi, sigma_bd, bias_normals, self._hard_iron,
+                 self._sigma_white, white_normals, field)  # fmt: skip
+        return MagSample(float(time_s), field)
+
+
+_NO_DRAWS = np.empty(0)
+
+
+@njit(cache=True)
+def _reading(q, field_ned, bias, phi, sigma_bd, bias_normals, hard_iron, sigma_white,
+             white_normals, out):  # type: ignore[no-untyped-def]  # fmt: skip
+    """``Magnetometer.sample``'s arithmetic in one call, in place on ``bias`` and ``out``: the
+    bias b = φ b + σ_bd n when ``bias_normals`` holds draws, then the field rotated into the
+    body plus b, the hard iron and white noise σ_w n."""
+    if bias_normals.shape[0] > 0:
+        for i in range(3):
+            bias[i] = phi * bias[i] + sigma_bd * bias_normals[i]
+    field = rotate_world_to_body(q, field_ned)
+    for i in range(3):
+        out[i] = ((field[i] + bias[i]) + hard_iron[i]) + sigma_white * white_normals[i]

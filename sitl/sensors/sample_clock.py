@@ -23,12 +23,15 @@ class SampleClock:
     def __init__(self, rate_hz: float) -> None:
         self.rate_hz = require_positive("rate_hz", rate_hz)
         self.period_s = 1.0 / self.rate_hz
+        self._tol_s = self._TOLERANCE * self.period_s
         self.reset()
 
     def reset(self) -> None:
         self._t0_s: float | None = None
         self._k = 0
         self._last_s: float | None = None
+        # The next grid point: a time t with t + tolerance below it is not due.
+        self._next_s = -math.inf
 
     @property
     def last_sample_s(self) -> float | None:
@@ -36,20 +39,28 @@ class SampleClock:
 
     def tick(self, time_s: float) -> float | None:
         """Return the time since the previous sample (0.0 for the first) if due, else None."""
+        last = self._last_s
+        # The common case first: a valid time, not due yet (checked in full below otherwise).
+        if type(time_s) is float and last is not None and last <= time_s:
+            if time_s + self._tol_s < self._next_s:
+                return None
         t = require_finite("time_s", time_s)
         if self._t0_s is None or self._last_s is None:
             self._t0_s = t
             self._k = 1
             self._last_s = t
+            self._next_s = t + self.period_s
             return 0.0
         if t < self._last_s:
             raise ValueError(f"time_s went backwards: {time_s!r} < last sample {self._last_s!r}")
-        tol = self._TOLERANCE * self.period_s
+        tol = self._tol_s
         next_s = self._t0_s + self._k * self.period_s
         if t + tol < next_s:
+            self._next_s = next_s
             return None
         # Skip every grid point up to and including t, so the next sample lies after t.
         self._k += math.floor((t + tol - next_s) / self.period_s) + 1
+        self._next_s = self._t0_s + self._k * self.period_s
         dt = t - self._last_s
         self._last_s = t
         return dt

@@ -124,13 +124,25 @@ class Autopilot:
     def sense(self, readings: SensorReadings) -> None:
         """Feed one plant step's sensor samples to the estimator."""
         self.ekf.update(readings)
-        merged = {}
-        for name in ("imu", "gps", "baro", "mag"):
-            sample = getattr(readings, name)
-            if sample is not None:
-                self._last_seen[name] = sample.time_s
-            merged[name] = sample if sample is not None else getattr(self.latest, name)
-        self.latest = SensorReadings(**merged)
+        latest, seen = self.latest, self._last_seen
+        imu, gps, baro, mag = readings.imu, readings.gps, readings.baro, readings.mag
+        if imu is None:
+            imu = latest.imu
+        else:
+            seen["imu"] = imu.time_s
+        if gps is None:
+            gps = latest.gps
+        else:
+            seen["gps"] = gps.time_s
+        if baro is None:
+            baro = latest.baro
+        else:
+            seen["baro"] = baro.time_s
+        if mag is None:
+            mag = latest.mag
+        else:
+            seen["mag"] = mag.time_s
+        self.latest = SensorReadings(imu, gps, baro, mag)
 
     @property
     def estimate(self) -> VehicleState:
@@ -288,7 +300,8 @@ class Autopilot:
         else:
             wrench = self.attitude_loop.update(estimate, self.target, dt_s)
             command = self.allocator.rotor_speeds(wrench.thrust_n, wrench.torque_frd_nm)
-            if not np.isfinite(command).all():
+            # One sum: finite iff every speed is (bounded speeds cannot overflow it).
+            if not math.isfinite(command[0] + command[1] + command[2] + command[3]):
                 command = self.rotor_cmd_radps
         self.rotor_cmd_radps = command
         if time_s >= self._next_land_check_s:

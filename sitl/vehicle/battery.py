@@ -38,6 +38,7 @@ from sitl.vehicle.params import ParamStore
 
 # Resting LiPo cell voltage by state of charge, 0 %..100 % in 5 % steps (the widely used
 # hobby LiPo chart; 4.20 V full, ~3.27 V at the knee of a fully discharged cell).
+_FLOAT_MAX = float(np.finfo(float).max)
 _SOC_POINTS = np.linspace(0.0, 1.0, 21)
 _OCV_POINTS_V = np.array([
     3.27, 3.61, 3.69, 3.71, 3.73, 3.75, 3.77, 3.79, 3.80, 3.82, 3.84,
@@ -105,10 +106,14 @@ def rotor_shaft_power_w(
     rotor_speeds_radps: np.ndarray, airframe: Airframe, model: BatteryModel
 ) -> float:
     """Σ T_i^{3/2} / (FM sqrt(2 ρ A)): momentum-theory shaft power of all rotors (W)."""
-    omega = np.nan_to_num(np.asarray(rotor_speeds_radps, dtype=float), nan=0.0)
-    thrust = airframe.thrust_coefficient * omega**2
+    k = airframe.thrust_coefficient
+    total = 0.0
+    for w in np.asarray(rotor_speeds_radps, dtype=float).tolist():
+        if not math.isfinite(w):
+            w = 0.0 if math.isnan(w) else math.copysign(_FLOAT_MAX, w)  # as np.nan_to_num
+        total += (k * (w * w)) ** 1.5
     disc_area = math.pi * airframe.rotor_radius_m**2
-    ideal = np.sum(thrust**1.5) / math.sqrt(2.0 * model.air_density_kgpm3 * disc_area)
+    ideal = total / math.sqrt(2.0 * model.air_density_kgpm3 * disc_area)
     return float(ideal / model.figure_of_merit)
 
 

@@ -476,6 +476,8 @@ class Commander:
         self._delay_until_s = None
 
     def _selected_action(self) -> FailsafeAction:
+        if not self._failsafes:  # the usual case (the heartbeat asks at the telemetry rate)
+            return FailsafeAction.NONE
         return max((f.action for f in self._failsafes.values()), default=FailsafeAction.NONE)
 
     def _add_failsafe(self, time_s: float, cause: str, action: FailsafeAction) -> None:

@@ -75,6 +75,15 @@ class Hysteresis:
         return self.state
 
 
+def _nan_to_zero(values: np.ndarray) -> np.ndarray:
+    """``np.nan_to_num(values, nan=0.0)``, without its cost when every value is finite (the
+    usual case: the array itself is returned, not changed)."""
+    v = np.asarray(values, dtype=float)
+    if math.isfinite(float(np.add.reduce(v))):
+        return v
+    return np.nan_to_num(v, nan=0.0)
+
+
 class LandDetector:
     """Landed / maybe-landed / ground-contact flags and the MAVLink landed state."""
 
@@ -115,8 +124,8 @@ class LandDetector:
     ) -> LandState:
         """One detector cycle; returns (and stores in ``state``) the landed state."""
         p = self.params
-        vel = np.nan_to_num(np.asarray(estimate.vel_ned_mps, dtype=float), nan=0.0)
-        rates = np.nan_to_num(np.asarray(estimate.omega_frd_radps, dtype=float), nan=0.0)
+        vel = _nan_to_zero(estimate.vel_ned_mps)
+        rates = _nan_to_zero(estimate.omega_frd_radps)
         thrust = float(thrust_fraction) if math.isfinite(thrust_fraction) else 1.0
         thr_min = p.get_float("MPC_THR_MIN")
         land_speed = p.get_float("MPC_LAND_SPEED")

@@ -526,6 +526,7 @@ _DO_COMMANDS = frozenset(
 )
 _POSITION_COMMANDS = frozenset({mi.NAV_WAYPOINT, mi.NAV_LOITER_TIME, mi.NAV_TAKEOFF, mi.NAV_LAND})
 
+_F64 = np.dtype(np.float64)
 # The vehicle counts as airborne once this high above home (m); the land detector's limits
 # (land_detector_params: LNDMC_Z_VEL_MAX 0.25 m/s doubled for margin, LNDMC_XY_VEL_MAX 1.5 m/s).
 _AIRBORNE_HEIGHT_M = 0.5
@@ -758,6 +759,21 @@ class Navigator:
     # ----- internals: motion -------------------------------------------------------------
 
     def _accept_estimate(self, estimate: VehicleState) -> VehicleState | None:
+        pos = getattr(estimate, "pos_ned_m", None)
+        vel = getattr(estimate, "vel_ned_mps", None)
+        q = getattr(estimate, "q_frd_to_ned", None)
+        if type(pos) is type(vel) is type(q) is np.ndarray and (
+            pos.dtype == vel.dtype == q.dtype == _F64
+            and pos.shape == vel.shape == (3,)
+            and q.shape == (4,)
+        ):  # the usual float arrays: the checks below on plain floats, at 125 Hz
+            w, x, y, z = q.tolist()
+            q_norm2 = w * w + x * x + y * y + z * z
+            total = sum(pos.tolist()) + sum(vel.tolist())
+            if math.isfinite(total) and math.isfinite(q_norm2) and q_norm2 > 0.25:
+                self._last_estimate = estimate
+                return estimate
+            return None
         try:
             q = np.asarray(estimate.q_frd_to_ned, dtype=float)
             # One sum per vector: finite iff every entry is (short of overflow at 1e308).

@@ -9,9 +9,11 @@ and the pacer wrap it).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Protocol
 
@@ -131,7 +133,7 @@ class Simulator:
         the plant integrates the held rotor commands for ``control_period_steps`` physics
         steps in the wind of that period (one compiled call; the IMU averages those steps)."""
         plant = self.plant
-        truth = plant.state
+        truth = plant.state_view  # read before the plant steps, kept by no one
         time_s = plant.time_s
         if self._imu_count == 0:  # nothing integrated yet: the IMU feels the force right now
             self._imu_sums[:3] = plant.specific_force_frd_mps2
@@ -140,7 +142,7 @@ class Simulator:
         readings = self.sensors.sample_cycle(time_s, truth, self._imu_sums, self._imu_count)
         self.autopilot.sense(readings)
         self._command = self.autopilot.control(time_s, self.control_dt_s)
-        self._trigger_camera(truth)
+        self._trigger_camera()
         air = self.wind.sample(time_s, self.control_dt_s, truth.pos_ned_m, truth.vel_ned_mps)
         self._imu_sums[:] = 0.0
         self._imu_count = self.config.control_period_steps
@@ -148,13 +150,14 @@ class Simulator:
             self._imu_count, self._command, air.velocity_ned_mps, air.force_ned_n, self._imu_sums
         )
 
-    def _trigger_camera(self, truth: VehicleState) -> None:
+    def _trigger_camera(self) -> None:
         """Shoot the frames the navigator asked for, with the pose the autopilot flew on."""
         triggers = self.autopilot.camera_triggers
         if not triggers:
             return
         estimate = self.autopilot.last_estimate
         if self.camera is not None and estimate is not None:
+            truth = self.plant.state  # a copy: the payload keeps it
             for trigger in triggers:
                 self.camera.capture(trigger.time_s, estimate, truth)
         triggers.clear()
@@ -182,13 +185,18 @@ class Simulator:
         images += [CapturedImage(f.image_index, f.time_usec, ok=False) for f in failed]
         return sorted(images, key=lambda image: image.image_index)
 
+    def _sys_status_bits(self, time_s: float) -> SysStatusBits:
+        """The SYS_STATUS bits, re-derived when a snapshot is taken 0.1 s after the last."""
+        if self._health_bits is None or time_s - self._health_bits[0] >= HEALTH_PERIOD_S:
+            ap = self.autopilot
+            self._health_bits = (time_s, ap.commander.sys_status_bits(ap.health(time_s), time_s))
+        return self._health_bits[1]
+
     def snapshot(self) -> VehicleSnapshot:
         ap = self.autopilot
         c = ap.commander
         time_s = self.time_s
-        if self._health_bits is None or time_s - self._health_bits[0] >= HEALTH_PERIOD_S:
-            self._health_bits = (time_s, c.sys_status_bits(ap.health(time_s), time_s))
-        bits = self._health_bits[1]
+        bits = self._sys_status_bits(time_s)
         battery = ap.battery.state
         mission = ap.mission
         truth = self.plant.state
@@ -224,3 +232,42 @@ class Simulator:
             baro=ap.latest.baro,
             mag=ap.latest.mag,
         )
+
+    def live_snapshot(self) -> VehicleSnapshot:
+        """``snapshot()`` for encoding at once: the time, estimate and sensor samples are
+        taken now, the rest (modes, health, battery, mission, truth) only if a stream asks,
+        so the fast streams do not pay for it. Read it before the next ``cycle``."""
+        self._sys_status_bits(self.time_s)  # on the same clock as ``snapshot`` keeps them
+        return _LiveSnapshot(self)
+
+
+class _LiveSnapshot(VehicleSnapshot):
+    """A ``VehicleSnapshot`` whose status fields come from a full ``Simulator.snapshot``,
+    built on first use (see ``Simulator.live_snapshot``)."""
+
+    def __init__(self, sim: Simulator) -> None:  # the dataclass __init__ is bypassed
+        ap = sim.autopilot
+        self._sim = sim
+        self.time_s = sim.time_s
+        self.estimate = ap.last_estimate if ap.last_estimate is not None else ap.estimate
+        self.home = sim.config.home
+        latest = ap.latest
+        self.gps, self.imu, self.baro, self.mag = latest.gps, latest.imu, latest.baro, latest.mag
+        self.extras = {}
+
+    @cached_property
+    def full(self) -> VehicleSnapshot:
+        return self._sim.snapshot()
+
+
+_EAGER_FIELDS = {"time_s", "estimate", "home", "gps", "imu", "baro", "mag", "extras"}
+
+
+def _from_full(name: str) -> property:
+    return property(lambda self: getattr(self.full, name), doc=f"The full snapshot's {name}.")
+
+
+# Every other field of the dataclass reads the full snapshot.
+for _field in dataclasses.fields(VehicleSnapshot):
+    if _field.name not in _EAGER_FIELDS:
+        setattr(_LiveSnapshot, _field.name, _from_full(_field.name))
