@@ -229,6 +229,11 @@ def _serve(
     from sitl.vehicle.simulator import Simulator
 
     _warm_up(Simulator(config))
+    if args.speedup > 0:
+        from flightstack.scheduling import request_short_slice
+
+        # Paced to the wall clock, like the companion: woken on time on a busy computer.
+        request_short_slice()
     sim = Simulator(config, camera)
     system_id = 1 + args.instance
     try:

@@ -26,7 +26,6 @@ from flightstack.companion.jobs import TRAJECTORIES, JobParams, Waypoint, load_w
 from flightstack.companion.link import VehicleLink, open_transport
 from flightstack.companion.loop import collector_paused
 from flightstack.companion.report import timing_metrics, tracking_metrics
-from flightstack.companion.scheduling import request_realtime_priority, request_short_slice
 from flightstack.companion.supervisor import (
     DEFAULT_STREAMS,
     ESTIMATORS,
@@ -38,6 +37,7 @@ from flightstack.companion.supervisor import (
     StopRequest,
 )
 from flightstack.controllers.catalog import CONTROLLERS
+from flightstack.scheduling import request_realtime_priority, request_short_slice
 from flightstack.vehicle_url import VehicleUrlError, parse_vehicle_url
 
 FLIGHT_KEYS = {

@@ -1,4 +1,4 @@
-"""How the kernel schedules the companion process: what keeps its loop on time on a busy CPU.
+"""How the kernel schedules the processes that keep time (the companion, a paced vehicle).
 
 On a loaded computer a time-shared process that wakes for a datagram can wait for the task
 on its CPU to use up its slice (Linux's EEVDF scheduler: milliseconds), and the vehicle's

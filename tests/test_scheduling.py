@@ -1,4 +1,4 @@
-"""The companion's scheduling requests and the UDP transport's arrival stamps."""
+"""Scheduling requests (companion, paced vehicle) and the UDP transport's arrival stamps."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import time
 import pytest
 
 from flightstack.companion.link import UdpTransport
-from flightstack.companion.scheduling import request_realtime_priority, request_short_slice
+from flightstack.scheduling import request_realtime_priority, request_short_slice
 
 
 def test_the_short_slice_is_requested_without_privilege_or_explained():
