@@ -31,9 +31,11 @@ THESIS_WEIGHTS = WEIGHTS_DIR / "thesis_cnn.pt"
 #: The weights loaded when no path is given: the fully convolutional network, which found
 #: the bands and swarms of JPEG survey frames the thesis CNN missed (docs/detection.md).
 DEFAULT_WEIGHTS = WEIGHTS_DIR / "locust_fcn.pt"
-#: Tiles per forward pass: small batches keep conv1's 1 MB-per-tile output in cache, which
-#: measured faster on 2 cores than large ones (tools/bench_detect.py).
-DEFAULT_BATCH = 8
+#: Tiles per forward pass. The networks run their convolutions on ``FEATURE_CHUNK`` tiles
+#: at a time (conv1's output in cache) and the thesis CNN's dense layer on the whole batch
+#: (its 16 MB of weights read once per batch): 32 measured 1.5× the throughput of 8 on
+#: this CPU (mission/cnn.py, tools/bench_detect.py).
+DEFAULT_BATCH = 32
 #: Smallest side (px) of an image ``classify`` accepts.
 MIN_IMAGE_PX = 8
 
@@ -197,11 +199,12 @@ def tiles_to_tensor(
     tiles: np.ndarray, mean_rgb: Sequence[float], std_rgb: Sequence[float]
 ) -> torch.Tensor:
     """uint8 tiles (N, H, W, 3) to a normalised float batch (N, 3, H, W), channels-last."""
-    # NHWC memory permuted to NCHW *is* the channels-last layout: no copy before the cast.
-    x = torch.from_numpy(np.ascontiguousarray(tiles)).permute(0, 3, 1, 2).float()
-    mean = torch.tensor(mean_rgb, dtype=torch.float32).view(1, 3, 1, 1) * 255.0
-    inv_std = 1.0 / (torch.tensor(std_rgb, dtype=torch.float32).view(1, 3, 1, 1) * 255.0)
-    return (x - mean) * inv_std
+    # NHWC memory permuted to NCHW *is* the channels-last layout: no copy before the cast,
+    # and the cast and the affine map are one pass (addcmul promotes uint8 to float32).
+    x = torch.from_numpy(np.ascontiguousarray(tiles)).permute(0, 3, 1, 2)
+    std = torch.tensor(std_rgb, dtype=torch.float64).view(1, 3, 1, 1) * 255.0
+    mean = torch.tensor(mean_rgb, dtype=torch.float64).view(1, 3, 1, 1) * 255.0
+    return torch.addcmul((-mean / std).float(), x, (1.0 / std).float())
 
 
 class Classifier:
@@ -221,7 +224,7 @@ class Classifier:
 
     @classmethod
     def load(cls, weights_path: str | os.PathLike[str] | None = None) -> Classifier:
-        """Load and check a weights file (default: the shipped thesis-CNN weights)."""
+        """Load and check a weights file (default: ``DEFAULT_WEIGHTS``, the FCN's)."""
         path = Path(weights_path) if weights_path is not None else DEFAULT_WEIGHTS
         if not path.is_file():
             raise WeightsError(f"{path}: weights file missing")

@@ -6,10 +6,17 @@ dense 128 with ReLU; dense 2 (softmax is applied by the caller, cross-entropy in
 
 Max-pooling commutes with ReLU (both are monotone), so the forward pass pools first and
 rectifies the four-times smaller map: the same function, a quarter of the ReLU traffic.
+On channels-last maps the 2×2 pool is two element-wise maxima over contiguous halves
+(``max_pool2``), 2.4× cheaper on this CPU than ``torch.max_pool2d``, which also computes
+indices; without autograd the convolutions run on ``FEATURE_CHUNK`` tiles at a time (conv1's
+output for 4 tiles is 4 MB, about the two cores' L2) and the dense layer on the whole
+batch, so that its 16 MB weight matrix is read once per batch (measured: tools/bench_detect.py).
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -19,6 +26,8 @@ from torch import nn
 INPUT_PX = 128
 #: The class indices of the two outputs.
 CLASS_NAMES = ("no_locust", "locust")
+#: Tiles per convolution pass at inference (no autograd); the dense layer takes the batch.
+FEATURE_CHUNK = 4
 
 
 class CnnError(ValueError):
@@ -33,6 +42,27 @@ class ImageError(CnnError):
     """A file that is not a readable image, or an image of an unusable shape."""
 
 
+def max_pool2(x: torch.Tensor) -> torch.Tensor:
+    """2×2 max-pool, stride 2, of a map (N, C, H, W) with even H and W (= ``max_pool2d``).
+
+    A channels-last map is pooled as two maxima of contiguous halves (rows, then column
+    pairs), which keeps the layout; other layouts and odd sizes go to ``torch.max_pool2d``.
+    """
+    n, c, h, w = x.shape
+    if h % 2 or w % 2 or not x.is_contiguous(memory_format=torch.channels_last):
+        return torch.max_pool2d(x, 2)
+    v = x.permute(0, 2, 3, 1).reshape(n, h // 2, 2, w // 2, 2 * c)
+    rows = torch.maximum(v[:, :, 0], v[:, :, 1]).view(n, h // 2, w // 2, 2, c)
+    return torch.maximum(rows[:, :, :, 0], rows[:, :, :, 1]).permute(0, 3, 1, 2)
+
+
+def chunked(features: Callable[[torch.Tensor], torch.Tensor], x: torch.Tensor) -> torch.Tensor:
+    """``features(x)``, by ``FEATURE_CHUNK`` tiles when no gradient is recorded."""
+    if torch.is_grad_enabled() or len(x) <= FEATURE_CHUNK:
+        return features(x)
+    return torch.cat([features(x[i : i + FEATURE_CHUNK]) for i in range(0, len(x), FEATURE_CHUNK)])
+
+
 class ThesisCNN(nn.Module):
     """Two 3×3 conv layers (16, 32 filters), ReLU, 2×2 max-pool, dense 128, 2 outputs."""
 
@@ -43,51 +73,73 @@ class ThesisCNN(nn.Module):
         self.fc1 = nn.Linear(32 * (INPUT_PX // 4) ** 2, 128)
         self.fc2 = nn.Linear(128, 2)
 
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        """The flattened (N, 32·32·32) output of the two conv blocks, in NCHW order."""
+        x = torch.relu(max_pool2(self.conv1(x)))
+        x = torch.relu(max_pool2(self.conv2(x)))
+        return torch.flatten(x, 1)
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Logits (N, 2) of a normalised batch (N, 3, 128, 128)."""
-        x = torch.relu(torch.max_pool2d(self.conv1(x), 2))
-        x = torch.relu(torch.max_pool2d(self.conv2(x), 2))
-        x = torch.relu(self.fc1(torch.flatten(x, 1)))
+        x = torch.relu(self.fc1(chunked(self.features, x)))
         return self.fc2(x)
 
 
 class LocustFCN(nn.Module):
     """A stronger, fully convolutional alternative, compared with the thesis CNN.
 
-    The thesis network's first two layers, batch-normalised (as ResNet-Locust-BN, Ye et al.
-    2020, normalises before each conv's activation), a third 3×3 conv layer of 32 filters,
-    then a 1×1 conv to a locust-score map and a global max over it: "is there a locust
-    anywhere in the tile" is a max over places, which the dense layer of the thesis must
-    learn separately for every position. About 4 % of the thesis CNN's parameters.
+    Three 3×3 conv layers (24, 32, 32 filters; the first two each followed by a 2×2
+    max-pool), batch-normalised (as ResNet-Locust-BN, Ye et al. 2020), then a 1×1 conv to a
+    locust-score map pooled by log-sum-exp: "is there a locust anywhere in the tile" is a
+    (smooth) max over places, which the dense layer of the thesis must learn separately for
+    every position. LSE pooling (Pinheiro and Collobert, CVPR 2015) passes gradient to every
+    place, not only the arg-max as a hard max does. The batch norms follow the pools: the
+    same normalisation on maps four times smaller (batch norm on the full-resolution map
+    took 41 % of the earlier version's training step, torch.profiler on 2 cores). The first
+    layer is wider than the thesis's (24 filters): camouflaged solitarious adults differ
+    from twigs only in 1–2 px details (not yet enough for it to find them: its solitarious
+    recall is still 0 %, docs/detection.md). About 0.4 % of the thesis CNN's parameters.
     """
+
+    #: Sharpness ``r`` of the log-sum-exp pooling, ``log(mean(exp(r·s))) / r``.
+    LSE_SHARPNESS = 4.0
 
     def __init__(self) -> None:
         super().__init__()
-        self.conv1 = nn.Conv2d(3, 16, kernel_size=3, padding=1)
-        self.bn1 = nn.BatchNorm2d(16)
-        self.conv2 = nn.Conv2d(16, 32, kernel_size=3, padding=1)
+        self.conv1 = nn.Conv2d(3, 24, kernel_size=3, padding=1)
+        self.bn1 = nn.BatchNorm2d(24)
+        self.conv2 = nn.Conv2d(24, 32, kernel_size=3, padding=1)
         self.bn2 = nn.BatchNorm2d(32)
         self.conv3 = nn.Conv2d(32, 32, kernel_size=3, padding=1)
         self.bn3 = nn.BatchNorm2d(32)
         self.score = nn.Conv2d(32, 1, kernel_size=1)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Logits (N, 2): ``[0, s]`` with ``s`` the tile's highest locust score."""
-        x = torch.relu(torch.max_pool2d(self.bn1(self.conv1(x)), 2))
-        x = torch.relu(torch.max_pool2d(self.bn2(self.conv2(x)), 2))
+    def score_map(self, x: torch.Tensor) -> torch.Tensor:
+        """Locust scores (N, 1, H/4, W/4) of a normalised batch: where the insects are."""
+        x = torch.relu(self.bn1(max_pool2(self.conv1(x))))
+        x = torch.relu(self.bn2(max_pool2(self.conv2(x))))
         x = torch.relu(self.bn3(self.conv3(x)))
-        s = torch.amax(self.score(x), dim=(2, 3))
+        return self.score(x)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Logits (N, 2): ``[0, s]`` with ``s`` the LSE pool of the tile's score map."""
+        r = self.LSE_SHARPNESS
+        s = chunked(self.score_map, x).flatten(1)
+        s = (torch.logsumexp(r * s, dim=1, keepdim=True) - math.log(s.shape[1])) / r
         return torch.cat([torch.zeros_like(s), s], dim=1)
 
     def fused(self) -> LocustFCN:
-        """A copy with each batch norm folded into its conv (inference only; same outputs)."""
+        """A copy with conv3's batch norm folded into it (inference only; same outputs).
+
+        ``bn1`` and ``bn2`` follow a max-pool, which an affine map with a negative scale
+        does not commute with, so they stay (on the pooled, four times smaller maps).
+        """
         from torch.nn.utils.fusion import fuse_conv_bn_eval
 
         out = LocustFCN().eval()
         out.load_state_dict(self.state_dict())
-        for conv, bn in (("conv1", "bn1"), ("conv2", "bn2"), ("conv3", "bn3")):
-            setattr(out, conv, fuse_conv_bn_eval(getattr(out, conv), getattr(out, bn)))
-            setattr(out, bn, nn.Identity())
+        out.conv3 = fuse_conv_bn_eval(out.conv3, out.bn3)
+        out.bn3 = nn.Identity()  # type: ignore[assignment]
         return out
 
 
@@ -113,8 +165,8 @@ ARCHITECTURES: dict[str, Architecture] = {
     ),
     "locust_fcn": Architecture(
         "locust_fcn",
-        "conv3x3(16)-bn-relu-maxpool2-conv3x3(32)-bn-relu-maxpool2-conv3x3(32)-bn-relu-"
-        "conv1x1(1)-globalmax",
+        "conv3x3(24)-maxpool2-bn-relu-conv3x3(32)-maxpool2-bn-relu-conv3x3(32)-bn-relu-"
+        "conv1x1(1)-lsepool(r=4)",
     ),
 }
 

@@ -4,8 +4,13 @@ Thesis §5.5.2–5.5.4: 128×128 RGB, an 80:20 train/validation split, Adam at 1
 cross-entropy, 10 epochs, a loss curve and a confusion matrix. Here every random choice
 is seeded (split, initialisation, batch order, augmentation), torch runs deterministic
 kernels on a fixed number of threads, and the data come from the SITL renderer (or any
-arrays), so the same command rebuilds the same weights. Unlike the thesis we augment
-with the eight flips/rotations of the square: aerial tiles have no preferred orientation.
+arrays), so the same command rebuilds the same weights (on the same CPU kind). Unlike the
+thesis we augment every tile, afresh each epoch: one of the eight flips/rotations of the
+square (aerial tiles have no preferred orientation), a JPEG round trip (the survey camera
+stores JPEGs), a lens blur and an exposure/white-balance gain, as the image augmentations
+of Buslaev et al. (*Albumentations*, Information 2020); the learning rate follows a cosine
+decay (Loshchilov and Hutter, *SGDR*, ICLR 2017), and the forward pass runs in bfloat16
+autocast (oneDNN; fp32 master weights): 1.2–1.7× faster per training step on this CPU.
 """
 
 from __future__ import annotations
@@ -40,14 +45,31 @@ class TrainConfig:
     split_seed: int = 0
     augment: bool = True
     threads: int = 2
-    #: Share of training tiles passed through JPEG (quality 75–95) once, before training:
+    #: Share of training tiles passed through JPEG (quality 70–95), drawn again each epoch:
     #: the survey camera writes JPEGs (quality 92), whose 8×8 block edges a network trained
     #: on raw renders alone reads as insects (measured: most tiles of JPEG frames positive).
-    jpeg_fraction: float = 0.75
+    jpeg_fraction: float = 0.5
+    #: Share of training tiles blurred again (Gaussian, sigma 0.3–0.9 px) each epoch.
+    blur_fraction: float = 0.2
+    #: Sigma of the per-tile exposure gain (and a third of it per channel, white balance).
+    gain_sigma: float = 0.08
+    #: Final learning rate as a share of ``learning_rate`` (cosine decay over all steps).
+    final_lr_fraction: float = 0.02
+    #: AdamW's decoupled weight decay (Loshchilov and Hutter, ICLR 2019).
+    weight_decay: float = 1e-4
+    #: "bfloat16" (autocast of the forward pass) or "float32".
+    precision: str = "bfloat16"
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or self.threads < 1:
             raise CnnError("epochs, batch_size and threads must be >= 1")
+        if self.precision not in ("bfloat16", "float32"):
+            raise CnnError(f"precision must be bfloat16 or float32, got {self.precision!r}")
+        for name in ("jpeg_fraction", "blur_fraction", "final_lr_fraction"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise CnnError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+        if not 0.0 <= self.gain_sigma < 0.5 or self.weight_decay < 0.0:
+            raise CnnError("gain_sigma must be in [0, 0.5) and weight_decay >= 0")
         if not 0.0 < self.validation_fraction < 1.0:
             raise CnnError(f"validation_fraction must be in (0, 1), got {self.validation_fraction}")
         if not (math.isfinite(self.learning_rate) and self.learning_rate > 0.0):
@@ -130,12 +152,43 @@ def jpeg_round_trip(
     return out
 
 
-def _augment(x: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-    """One of the eight symmetries of the square per batch (seeded)."""
-    k = int(torch.randint(0, 4, (1,), generator=generator))
-    flip = bool(torch.randint(0, 2, (1,), generator=generator))
-    x = torch.rot90(x, k, dims=(2, 3))
-    return torch.flip(x, dims=(3,)) if flip else x
+def augment_tiles(tiles: np.ndarray, config: TrainConfig, rng: np.random.Generator) -> np.ndarray:
+    """Copies of uint8 tiles as another camera might have taken them (seeded).
+
+    In the camera's order: lens blur, exposure and white-balance gain, JPEG round trip.
+    Every random number is drawn whether used or not, so each tile's draw is fixed.
+    """
+    n = len(tiles)
+    blur = rng.uniform(size=n) < config.blur_fraction
+    sigma = rng.uniform(0.3, 0.9, n)
+    gain = rng.normal(1.0, config.gain_sigma, (n, 1)) * rng.normal(
+        1.0, config.gain_sigma / 3.0, (n, 3)
+    )
+    jpeg = rng.uniform(size=n) < config.jpeg_fraction
+    quality = rng.integers(70, 96, n)
+    out = tiles.copy()
+    for k in np.flatnonzero(blur):
+        out[k] = cv2.GaussianBlur(out[k], (0, 0), float(sigma[k]))
+    out = np.clip(out * gain[:, None, None, :].astype(np.float32) + 0.5, 0, 255).astype(np.uint8)
+    for k in np.flatnonzero(jpeg):
+        params = [cv2.IMWRITE_JPEG_QUALITY, int(quality[k])]
+        ok, buf = cv2.imencode(".jpg", out[k][:, :, ::-1], params)
+        decoded = cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else None
+        if decoded is not None:
+            out[k] = decoded[:, :, ::-1]
+    return out
+
+
+def dihedral(x: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    """Each tile of a batch (N, C, H, W) under one of the eight symmetries of the square."""
+    ops = torch.randint(0, 8, (len(x),), generator=generator)
+    out = torch.empty_like(x)
+    for op in range(8):
+        mask = ops == op
+        if bool(mask.any()):
+            y = torch.rot90(x[mask], op % 4, dims=(2, 3))
+            out[mask] = torch.flip(y, dims=(3,)) if op >= 4 else y
+    return out
 
 
 def _evaluate(
@@ -166,9 +219,7 @@ def train(
     labels = np.asarray(labels, dtype=np.int64)
     train_idx, val_idx = split_indices(len(images), config.validation_fraction, config.split_seed)
     x_train, y_train = images[train_idx], labels[train_idx]
-    if config.jpeg_fraction > 0.0:
-        rng = np.random.default_rng([config.split_seed, 0x1BE6])
-        x_train = jpeg_round_trip(x_train, config.jpeg_fraction, rng)
+    rng = np.random.default_rng([config.torch_seed, config.split_seed, 0x1BE6])
     x_val, y_val = images[val_idx], labels[val_idx]
     mean = tuple(float(v) for v in x_train.reshape(-1, 3).mean(0) / 255.0)
     std = tuple(float(v) for v in x_train.reshape(-1, 3).std(0) / 255.0 + 1e-3)
@@ -180,8 +231,17 @@ def train(
     try:
         torch.manual_seed(config.torch_seed)
         generator = torch.Generator().manual_seed(config.torch_seed)
-        model = build_model(config.architecture)
-        optimiser = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
+        model = build_model(config.architecture).to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+        optimiser = torch.optim.AdamW(
+            model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
+        )
+        steps = config.epochs * math.ceil(len(x_train) / config.batch_size)
+        floor = config.final_lr_fraction
+        schedule = torch.optim.lr_scheduler.LambdaLR(
+            optimiser,
+            lambda step: floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * step / steps)),
+        )
+        bf16 = config.precision == "bfloat16"
         result = TrainResult(model, mean, std)  # type: ignore[arg-type]
         for epoch in range(1, config.epochs + 1):
             model.train()
@@ -197,14 +257,18 @@ def train(
             )
             for start in bar:
                 idx = order[start : start + config.batch_size]
-                x = tiles_to_tensor(x_train[idx], mean, std)
+                batch = augment_tiles(x_train[idx], config, rng) if config.augment else x_train[idx]
+                x = tiles_to_tensor(batch, mean, std)
                 if config.augment:
-                    x = _augment(x, generator)
+                    x = dihedral(x, generator)
                 y = torch.from_numpy(y_train[idx])
                 optimiser.zero_grad()
-                loss = nn.functional.cross_entropy(model(x), y)
+                with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                    logits = model(x)
+                loss = nn.functional.cross_entropy(logits.float(), y)
                 loss.backward()
                 optimiser.step()
+                schedule.step()
                 total += float(loss.detach()) * len(idx)
                 seen += len(idx)
                 bar.set_postfix(loss=f"{total / seen:.4f}")

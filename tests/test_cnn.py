@@ -8,17 +8,21 @@ import torch
 
 from mission.classifier import Classifier
 from mission.cnn import (
+    FEATURE_CHUNK,
     INPUT_PX,
     CnnError,
     ThesisCNN,
     WeightsError,
     build_model,
+    max_pool2,
     multiply_adds_per_tile,
 )
 from mission.training import (
     TrainConfig,
+    augment_tiles,
     confusion_matrix,
     confusion_metrics,
+    dihedral,
     plot_confusion,
     plot_loss_curve,
     save_result,
@@ -138,3 +142,42 @@ def test_saved_weights_carry_metadata_and_reload(tmp_path):
     plot_confusion(result.confusion, tmp_path / "cm.png")
     for name in ("loss.png", "cm.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_channels_last_pool_is_max_pool2d():
+    x = torch.randn(3, 16, 10, 12).contiguous(memory_format=torch.channels_last)
+    pooled = max_pool2(x)
+    assert torch.equal(pooled, torch.max_pool2d(x, 2))
+    assert pooled.is_contiguous(memory_format=torch.channels_last)
+    odd = torch.randn(2, 4, 7, 6)
+    assert torch.equal(max_pool2(odd), torch.max_pool2d(odd, 2))
+
+
+@pytest.mark.parametrize("architecture", ["thesis_cnn", "locust_fcn"])
+def test_chunked_inference_gives_the_training_function(architecture):
+    torch.manual_seed(5)
+    model = build_model(architecture).eval().to(memory_format=torch.channels_last)
+    x = torch.randn(FEATURE_CHUNK * 2 + 1, 3, INPUT_PX, INPUT_PX)
+    x = x.contiguous(memory_format=torch.channels_last)
+    with torch.no_grad():
+        chunked = model(x)
+    whole = model(x).detach()  # autograd on: one pass over the batch, no chunks
+    assert torch.allclose(chunked, whole, atol=1e-5)
+
+
+def test_augmentation_is_seeded_and_keeps_the_tiles():
+    images, _ = toy_tiles(6)
+    config = TrainConfig(jpeg_fraction=0.5, blur_fraction=0.5)
+    a = augment_tiles(images, config, np.random.default_rng(3))
+    b = augment_tiles(images, config, np.random.default_rng(3))
+    assert a.dtype == np.uint8 and a.shape == images.shape and np.array_equal(a, b)
+    assert not np.array_equal(a, images)
+    plain = TrainConfig(jpeg_fraction=0.0, blur_fraction=0.0, gain_sigma=0.0)
+    assert np.array_equal(augment_tiles(images, plain, np.random.default_rng(3)), images)
+    x = torch.from_numpy(images).permute(0, 3, 1, 2).float()
+    turned = dihedral(x, torch.Generator().manual_seed(1))
+    assert torch.equal(turned.sum(dim=(1, 2, 3)), x.sum(dim=(1, 2, 3)))
+    with pytest.raises(CnnError, match="precision"):
+        TrainConfig(precision="float8")
+    with pytest.raises(CnnError, match="jpeg_fraction"):
+        TrainConfig(jpeg_fraction=1.5)
