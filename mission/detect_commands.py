@@ -27,17 +27,17 @@ from mission.detections_io import DetectionLog, write_products
 
 #: Training data defaults of the shipped weights (seeds disjoint from the benchmark's).
 TRAIN_SEED = 1
-TRAIN_COUNT = 3000
-TRAIN_EPOCHS = 16
+#: Tiles and epochs of each architecture's shipped weights (their .json records the rest).
+TRAIN_RECIPES = {"thesis_cnn": (3000, 16), "locust_fcn": (6000, 4)}
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Add these subcommands to the ``mission`` parser."""
     p = subparsers.add_parser("train", help="train the locust CNN on rendered tiles")
     p.add_argument("--seed", type=int, default=TRAIN_SEED, help="tile generator seed")
-    p.add_argument("--count", type=int, default=TRAIN_COUNT, help="tiles to render")
+    p.add_argument("--count", type=int, help="tiles to render (3000 thesis_cnn, 6000 locust_fcn)")
     p.add_argument("--architecture", default="thesis_cnn", choices=sorted(ARCHITECTURES))
-    p.add_argument("--epochs", type=int, default=TRAIN_EPOCHS)
+    p.add_argument("--epochs", type=int, help="16 thesis_cnn, 4 locust_fcn")
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
     p.add_argument("--torch-seed", type=int, default=0)
@@ -100,6 +100,9 @@ def _train(args: argparse.Namespace) -> int:
     )
 
     name = args.name or args.architecture
+    count, epochs = TRAIN_RECIPES.get(args.architecture, TRAIN_RECIPES["thesis_cnn"])
+    args.count = count if args.count is None else args.count
+    args.epochs = epochs if args.epochs is None else args.epochs
     try:
         config = TrainConfig(architecture=args.architecture, epochs=args.epochs,
                              batch_size=args.batch_size,

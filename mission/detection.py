@@ -41,7 +41,7 @@ from shapely.ops import unary_union
 
 from flightstack.camera import DEFAULT_CAMERA, Camera, ground_points_ned
 from flightstack.geodetic import DEFAULT_HOME, Home, geodetic_to_ned, ned_to_geodetic
-from mission.classifier import Classifier, load_image
+from mission.classifier import DEFAULT_BATCH, Classifier, load_image
 from mission.cnn import INPUT_PX, CnnError
 
 #: Positive footprints closer than this (m) belong to one patch.
@@ -283,7 +283,7 @@ class FrameDetector:
         home: Home = DEFAULT_HOME,
         ground_down_m: float = 0.0,
         threshold: float | None = None,
-        batch: int = 8,
+        batch: int = DEFAULT_BATCH,
     ) -> None:
         if threshold is None:
             threshold = classifier.metadata.decision_threshold
