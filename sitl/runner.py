@@ -40,6 +40,10 @@ class RunReport:
     lag_max_s: float
 
 
+#: Wall-clock lag beyond which the pacer re-anchors instead of catching up.
+REANCHOR_LAG_S = 0.002
+
+
 class VehicleRunner:
     def __init__(self, sim: Simulator, server: VehicleServer, pacer: Pacer) -> None:
         self.sim = sim
@@ -55,7 +59,12 @@ class VehicleRunner:
             self.server.poll()
             self.sim.cycle()
             self.server.publish()
-            self.lag_max_s = max(self.lag_max_s, self.pacer.wait_until(self.sim.time_s))
+            lag = self.pacer.wait_until(self.sim.time_s)
+            self.lag_max_s = max(self.lag_max_s, lag)
+            if lag > REANCHOR_LAG_S:
+                # Late by more than a few cycles: carry on from now rather than sprint,
+                # which would send the clients a burst of stale telemetry.
+                self.pacer.restart(self.sim.time_s)
         return RunReport(self.sim.time_s, time.perf_counter() - started, self.lag_max_s)
 
 
