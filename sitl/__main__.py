@@ -229,6 +229,8 @@ def _serve(
     from sitl.vehicle.simulator import Simulator
 
     _warm_up(Simulator(config))
+    if camera is not None:
+        camera.warm_up()
     if args.speedup > 0:
         from flightstack.scheduling import request_short_slice
 

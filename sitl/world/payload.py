@@ -95,6 +95,17 @@ class CameraPayload:
         self._thread = threading.Thread(target=self._run, name="camera-payload", daemon=True)
         self._thread.start()
 
+    def warm_up(self) -> None:
+        """Render one frame over the world's middle and discard it, so that the renderer's
+        compiled kernels are loaded (or, on a fresh install, compiled) before the vehicle
+        serves its clients: compiling holds the GIL for seconds, and in the camera thread at
+        the first photo it would stall the vehicle's telemetry."""
+        n, e = np.asarray(self.world.area_ne_m, dtype=float).mean(axis=0)
+        render_frame(
+            self.world, self.camera, np.array([n, e, -30.0]), np.array([1.0, 0.0, 0.0, 0.0]),
+            np.random.default_rng(0), r_cam_to_frd=self.r_cam_to_frd,
+        )  # fmt: skip
+
     def capture(self, time_s: float, estimate: VehicleState, truth: VehicleState) -> int:
         """Trigger one frame at simulation time ``time_s``; returns its image index."""
         if self._closed:
