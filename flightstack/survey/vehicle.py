@@ -12,6 +12,7 @@ import signal
 import socket
 import subprocess
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -93,11 +94,14 @@ def sitl_command(scenario: Scenario, area_file: Path, frames: Path, logs: Path) 
     ]
 
 
-def _end_with_parent() -> None:
-    """In the child before exec: SIGTERM when the survey process dies, however it dies
-    (Linux ``prctl(PR_SET_PDEATHSIG)``), so that no vehicle outlives a killed survey."""
-    if sys.platform.startswith("linux"):
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+def _end_with_parent() -> Callable[[], None] | None:
+    """For the child before exec: SIGTERM when the survey process dies, however it dies
+    (Linux ``prctl(PR_SET_PDEATHSIG)``), so that no vehicle outlives a killed survey. The
+    C function is looked up here, in the parent: the forked child only calls it."""
+    if not sys.platform.startswith("linux"):
+        return None
+    prctl = ctypes.CDLL(None, use_errno=True).prctl
+    return lambda: prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 @dataclass
@@ -117,7 +121,7 @@ class VehicleProcess:
                 stdout=log,
                 stderr=subprocess.STDOUT,
                 start_new_session=True,
-                preexec_fn=_end_with_parent,
+                preexec_fn=_end_with_parent(),
             )
         return cls(process, log_path)
 
