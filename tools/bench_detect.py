@@ -15,10 +15,11 @@ Everything is rendered by the SITL world from seeds disjoint from the training d
    lone tiles are point detections and not counted as areas. Patch recall: the share of
    true *infested* patches (bands and swarms, i.e. gregarious, of 10 m² or more) that a
    detected patch overlaps (within 1 m); solitarious patches are listed, not scored.
-   Geolocation error of a recalled patch (docs/detection.md): distance from the centroid
-   of the detected patches overlapping it to the true patch polygon, 0 inside; the
-   centroid-to-centroid distance is the second figure. False areas: detected patches
-   that touch no true patch (of any kind).
+   Geolocation error of a recalled patch, as the survey report scores it (docs/survey.md):
+   distance from the centroid of the detected patches overlapping it to the centroid of
+   the part of the true patch the frames imaged; the distance to the whole patch's
+   centroid and to the true polygon (0 inside) are the other figures. False areas:
+   detected patches that touch no true patch (of any kind).
 
     python tools/bench_detect.py [--tiles N] [--worlds N] [--side-m M] [--weights PT]
 
@@ -220,10 +221,13 @@ def is_target(truth: Any) -> bool:
     return bool(truth.phase == "gregarious" and truth.area_m2 >= MIN_PATCH_M2)
 
 
-def score_survey(world: World, patches: list[Patch]) -> dict[str, Any]:
+def score_survey(
+    world: World, patches: list[Patch], footprints: list[shapely.Polygon]
+) -> dict[str, Any]:
+    imaged = shapely.union_all(footprints)
     detected = [p.polygon_ne_m for p in patches]
     tree = shapely.STRtree(detected) if detected else None
-    recalled, errors, centroid_errors, rows = 0, [], [], []
+    recalled, errors, centroid_errors, polygon_errors, rows = 0, [], [], [], []
     gregarious_errors: list[float] = []
     big = [p for p in world.patches if is_target(p)]
     hit_any = np.zeros(len(detected), dtype=bool)
@@ -245,15 +249,20 @@ def score_survey(world: World, patches: list[Patch]) -> dict[str, Any]:
         if len(hits):
             union = shapely.union_all([detected[int(h)] for h in hits])
             c = union.centroid
-            err = float(shape.distance(c))
+            to_polygon = float(shape.distance(c))
             c2c = math.hypot(c.x - truth.centroid_ne_m[0], c.y - truth.centroid_ne_m[1])
+            seen = shape.intersection(imaged)
+            err = float(c.distance(seen.centroid)) if seen.area > 0.0 else c2c
             if target:
                 recalled += 1
                 errors.append(err)
                 centroid_errors.append(c2c)
+                polygon_errors.append(to_polygon)
                 gregarious_errors.append(err)
+            row["imaged_pct"] = round(100.0 * seen.area / shape.area, 1)
             row["geoloc_err_m"] = round(err, 3)
             row["centroid_err_m"] = round(c2c, 3)
+            row["to_polygon_err_m"] = round(to_polygon, 3)
             row["detected_area_m2"] = round(union.area, 1)
             row["estimated_density_per_m2"] = round(
                 float(np.mean([patches[int(h)].density_per_m2 for h in hits])), 2
@@ -264,6 +273,7 @@ def score_survey(world: World, patches: list[Patch]) -> dict[str, Any]:
         "recalled": recalled,
         "geoloc_errors_m": errors,
         "centroid_errors_m": centroid_errors,
+        "polygon_errors_m": polygon_errors,
         "gregarious_errors_m": gregarious_errors,
         "false_areas": int(np.count_nonzero(~hit_any)),
         "detected_areas": len(detected),
@@ -318,6 +328,7 @@ def main() -> None:
     area = np.array([[0.0, 0.0], [side, 0.0], [side, side], [0.0, side]])
     total_big, total_recalled, errors, false_areas, frames, survey_tps = 0, 0, [], 0, 0, []
     centroid_errors: list[float] = []
+    polygon_errors: list[float] = []
     detected_areas, points = 0, 0
     gregarious: list[float] = []
     projection: list[float] = []
@@ -341,7 +352,9 @@ def main() -> None:
             lone = point_detections(online.detections)
             write_products(out_dir, online.results, patches, world.home,
                            [p.polygon_ne_m for p in world.patches])  # fmt: skip
-            score = score_survey(world, patches)
+            score = score_survey(
+                world, patches, [shapely.Polygon(r.footprint_ne_m) for r in online.results]
+            )
             tps_w = online.tiles / online.classify_seconds
             survey_tps.append(tps_w)
             frames += n
@@ -349,6 +362,7 @@ def main() -> None:
             total_recalled += score["recalled"]
             errors += score["geoloc_errors_m"]
             centroid_errors += score["centroid_errors_m"]
+            polygon_errors += score["polygon_errors_m"]
             detected_areas += score["detected_areas"]
             points += len(lone)
             gregarious += score["gregarious_errors_m"]
@@ -365,12 +379,14 @@ def main() -> None:
     recall = total_recalled / total_big if total_big else float("nan")
     p95 = float(np.percentile(errors, 95)) if errors else float("nan")
     c2c_p95 = float(np.percentile(centroid_errors, 95)) if centroid_errors else float("nan")
+    poly_p95 = float(np.percentile(polygon_errors, 95)) if polygon_errors else float("nan")
     precision = 1 - false_areas / detected_areas if detected_areas else float("nan")
     print(
         f"survey: patch recall {100 * recall:.1f} % ({total_recalled}/{total_big}), "
         f"geolocation error p95 {p95:.2f} m, median "
-        f"{np.median(errors) if errors else math.nan:.2f} m (centroid to centroid p95 "
-        f"{c2c_p95:.2f} m); {detected_areas} patches, {false_areas} on no patch (precision "
+        f"{np.median(errors) if errors else math.nan:.2f} m, to the imaged part (to the "
+        f"whole patch's centroid p95 {c2c_p95:.2f} m, to its polygon {poly_p95:.2f} m); "
+        f"{detected_areas} patches, {false_areas} on no patch (precision "
         f"{100 * precision:.1f} %), {points} point detections"
     )
     if projection:
@@ -395,6 +411,7 @@ def main() -> None:
         "geoloc_p95_m": round(p95, 3),
         "geoloc_median_m": round(float(np.median(errors)), 3) if errors else None,
         "centroid_err_p95_m": round(c2c_p95, 3),
+        "geoloc_to_polygon_p95_m": round(poly_p95, 3),
         "precision": round(precision, 4),
         "detected_patches": detected_areas,
         "point_detections": points,
