@@ -20,8 +20,7 @@ from mission.detection import (
     DetectionError,
     FrameDetector,
     OnlineDetector,
-    merge_detections,
-    point_detections,
+    split_detections,
 )
 from mission.detections_io import DetectionLog, write_products
 
@@ -226,8 +225,7 @@ def _detect(args: argparse.Namespace) -> int:
             if online.failures and online.failures[-1][0] == record.image_index:
                 print(f"mission detect: frame {record.image_index} failed: "
                       f"{online.failures[-1][2]}", file=sys.stderr)  # fmt: skip
-    patches = merge_detections(online.detections, args.link_m)
-    points = point_detections(online.detections, args.link_m)
+    patches, points = split_detections(online.detections, args.link_m)
     try:
         paths = write_products(out_dir, online.results, patches, home, truth, not args.no_map)
     except OSError as exc:

@@ -381,25 +381,39 @@ class FrameDetector:
         return pts[:, :2]
 
 
+def split_detections(
+    detections: Sequence[TileDetection],
+    link_m: float = DEFAULT_LINK_M,
+    min_support: int = MIN_SUPPORT_TILES,
+    min_peak: float = MIN_PEAK_CONFIDENCE,
+) -> tuple[list[Patch], list[Patch]]:
+    """Merge positive-tile footprints that overlap or lie within ``link_m`` into areas:
+    (patches, point detections), each numbered from 1 in order of first detection.
+
+    The polygon of an area is the union of its tiles' footprints (the infested area as the
+    camera resolved it). Areas of at least ``min_support`` positive tiles, one of at least
+    ``min_peak`` confidence, are patches (see the module's notes); the others are point
+    detections (``supported`` False, half their best tile's confidence).
+    """
+    patches: list[Patch] = []
+    points: list[Patch] = []
+    for group in _merge_groups(detections, link_m):
+        kind = patches if _is_patch(group, min_support, min_peak) else points
+        kind.append(group)
+        group.patch_id = len(kind)
+    for point in points:
+        point.supported = False
+    return patches, points
+
+
 def merge_detections(
     detections: Sequence[TileDetection],
     link_m: float = DEFAULT_LINK_M,
     min_support: int = MIN_SUPPORT_TILES,
     min_peak: float = MIN_PEAK_CONFIDENCE,
 ) -> list[Patch]:
-    """Merge positive-tile footprints that overlap or lie within ``link_m`` into patches.
-
-    The polygon of a patch is the union of its tiles' footprints (the infested area as the
-    camera resolved it). Only areas of at least ``min_support`` positive tiles, one of at
-    least ``min_peak`` confidence, are patches (see the module's notes); patch ids run from
-    1 in order of first detection.
-    """
-    groups = [
-        g for g in _merge_groups(detections, link_m) if _is_patch(g, min_support, min_peak)
-    ]
-    for patch_id, patch in enumerate(groups, start=1):
-        patch.patch_id = patch_id
-    return groups
+    """The patches of ``split_detections``."""
+    return split_detections(detections, link_m, min_support, min_peak)[0]
 
 
 def point_detections(
@@ -408,15 +422,8 @@ def point_detections(
     min_support: int = MIN_SUPPORT_TILES,
     min_peak: float = MIN_PEAK_CONFIDENCE,
 ) -> list[Patch]:
-    """The areas ``merge_detections`` does not report (``supported`` False, half their
-    best tile's confidence), ids from 1 in order of detection."""
-    groups = [
-        g for g in _merge_groups(detections, link_m) if not _is_patch(g, min_support, min_peak)
-    ]
-    for patch_id, patch in enumerate(groups, start=1):
-        patch.patch_id = patch_id
-        patch.supported = False
-    return groups
+    """The point detections of ``split_detections``."""
+    return split_detections(detections, link_m, min_support, min_peak)[1]
 
 
 def _is_patch(group: Patch, min_support: int, min_peak: float) -> bool:

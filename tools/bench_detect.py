@@ -48,8 +48,7 @@ from mission.detection import (
     FrameDetector,
     OnlineDetector,
     Patch,
-    merge_detections,
-    point_detections,
+    split_detections,
 )
 from mission.detections_io import DetectionLog, write_products
 from mission.training import jpeg_round_trip
@@ -348,8 +347,7 @@ def main() -> None:
                 for record in records:
                     online.add_frame(record)
             projection += projection_errors(online, records)
-            patches = merge_detections(online.detections)
-            lone = point_detections(online.detections)
+            patches, lone = split_detections(online.detections)
             write_products(out_dir, online.results, patches, world.home,
                            [p.polygon_ne_m for p in world.patches])  # fmt: skip
             score = score_survey(
