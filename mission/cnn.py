@@ -194,7 +194,3 @@ def multiply_adds_per_tile(model: nn.Module, input_px: int = INPUT_PX) -> dict[s
             counts[name] = module.in_features * module.out_features
     counts["total"] = sum(counts.values())
     return counts
-
-
-def parameter_count(model: nn.Module) -> int:
-    return sum(p.numel() for p in model.parameters())
