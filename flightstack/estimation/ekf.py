@@ -280,6 +280,23 @@ def _output(pos, vel, q, offsets, pos_out, vel_out, q_out):  # type: ignore[no-u
         q_out[k] = q_new[k]
 
 
+@njit(cache=True)
+def _output_rates(pos, vel, q, offsets, pos_out, vel_out, q_out, gyro_sum, count, bias, gain,
+                  rate_out, rates):  # type: ignore[no-untyped-def]  # fmt: skip
+    """``_output`` and ``Ekf._body_rates`` in one call, ``count`` > 0 gyro samples summed in
+    ``gyro_sum`` (zeroed here): the low-passed rate (``gain`` dt/(τ+dt), or -1 for none) in
+    place in ``rate_out`` and copied into ``rates``."""
+    _output(pos, vel, q, offsets, pos_out, vel_out, q_out)
+    for k in range(3):
+        mean = gyro_sum[k] / count - bias[k]
+        gyro_sum[k] = 0.0
+        if gain < 0.0:
+            rate_out[k] = mean
+        else:
+            rate_out[k] = rate_out[k] + gain * (mean - rate_out[k])
+        rates[k] = rate_out[k]
+
+
 def _finite3(values: np.ndarray) -> np.ndarray | None:
     """``finite_array(values, 3)``, its common case (a float64 3-vector) first: the IMU
     samples come at 250 Hz."""
@@ -524,6 +541,17 @@ class Ekf:
         if not self.initialised:
             return self._raw.state
         pos, vel, q = np.empty(3), np.empty(3), np.empty(4)
+        rate_out = self._rate_out
+        if self._gyro_count > 0 and rate_out is not None:  # the usual case: one call
+            rates = np.empty(3)
+            tau = self.params.rate_filter_s
+            dt = 1.0 / 250.0 if self._gyro_dt_s is None else self._gyro_dt_s
+            gain = dt / (tau + dt) if tau > 0.0 else -1.0
+            _output_rates(self.pos_ned_m, self.vel_ned_mps, self.q_frd_to_ned, self._offsets,
+                          pos, vel, q, self._gyro_sum, self._gyro_count,
+                          self.gyro_bias_frd_radps, gain, rate_out, rates)  # fmt: skip
+            self._gyro_count = 0
+            return VehicleState(pos, vel, q, rates)
         _output(self.pos_ned_m, self.vel_ned_mps, self.q_frd_to_ned, self._offsets, pos, vel, q)
         return VehicleState(pos, vel, q, self._body_rates())
 
@@ -616,15 +644,19 @@ class Ekf:
         return True
 
     def _imu(self, imu: ImuSample) -> None:
-        if not self._accept("imu", imu.time_s, lag=False):
-            return
+        time_s = imu.time_s
+        last_time = self._last_time
+        prev_time = last_time["imu"]
+        # The usual sample (a float time after the last) skips ``_accept``'s checks.
+        if not (type(time_s) is float and prev_time < time_s < math.inf):
+            if not self._accept("imu", time_s, lag=False):
+                return
         accel, gyro = _finite3(imu.accel_frd_mps2), _finite3(imu.gyro_frd_radps)
         if accel is None or gyro is None:
             self.stats.rejected_bad["imu"] += 1
             return
-        prev_time = self._last_time["imu"]
-        self._last_time["imu"] = imu.time_s
-        self._gyro_dt_s = imu.time_s - prev_time if math.isfinite(prev_time) else None
+        last_time["imu"] = time_s
+        self._gyro_dt_s = time_s - prev_time if math.isfinite(prev_time) else None
         self._gyro_sum += gyro  # a fresh array since the last read of ``state``
         self._gyro_count += 1
         prev_gyro, prev_accel = self._last_gyro, self._last_accel

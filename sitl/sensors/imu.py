@@ -88,6 +88,8 @@ class _BiasedWhiteNoise:
         self._random_walk = random_walk
         self._tau_s = tau_s
         self._turn_on_sigma = turn_on_sigma
+        # (σ_white, random walk, τ) for the compiled path (``_one_reading``).
+        self.constants = np.array([self._sigma_white, random_walk, tau_s])
         self.reset()
 
     def reset(self) -> None:
@@ -211,8 +213,45 @@ class Imu:
             return None
         sums = self._sums
         gyro, accel = np.empty(3), np.empty(3)
-        self._gyro.add_to(sums[3:], self._offered, dt, gyro)  # gyro first: the draws' order
-        self._accel.add_to(sums[:3], self._offered, dt, accel)
+        g, a = self._gyro, self._accel
+        rng = g._rng
+        if g._turn_on is None or a._turn_on is None or rng is not a._rng:
+            g.add_to(sums[3:], self._offered, dt, gyro)  # gyro first: the draws' order
+            a.add_to(sums[:3], self._offered, dt, accel)
+        else:  # the usual case: both sensors' draws in a row, one compiled call
+            normals = rng.standard_normal(12 if dt > 0.0 else 6)
+            _both_readings(sums, self._offered, dt, g.bias, g._turn_on, g.constants,
+                           a.bias, a._turn_on, a.constants, normals, gyro, accel)  # fmt: skip
         sums[:] = 0.0
         self._offered = 0
         return ImuSample(float(time_s), accel, gyro)
+
+
+@njit(cache=True)
+def _both_readings(sums, count, dt_s, gyro_bias, gyro_turn_on, gyro_constants, accel_bias,
+                   accel_turn_on, accel_constants, normals, gyro, accel):  # type: ignore[no-untyped-def]  # fmt: skip
+    """``Imu.read``'s two ``add_to`` calls in one: ``sums`` is (accel, gyro) summed over
+    ``count`` steps, ``normals`` the draws in their order (gyro bias, gyro white, accel bias,
+    accel white; no bias draws when ``dt_s`` is 0), constants as ``_BiasedWhiteNoise``'s."""
+    per = 6 if dt_s > 0.0 else 3
+    _one_reading(sums[3:], count, dt_s, gyro_bias, gyro_turn_on, gyro_constants,
+                 normals[:per], gyro)  # fmt: skip
+    _one_reading(sums[:3], count, dt_s, accel_bias, accel_turn_on, accel_constants,
+                 normals[per:], accel)  # fmt: skip
+
+
+@njit(cache=True)
+def _one_reading(sums, count, dt_s, bias, turn_on, constants, normals, out):  # type: ignore[no-untyped-def]  # fmt: skip
+    """``_BiasedWhiteNoise.add_to`` after the turn-on draw, ``normals`` its draws in order."""
+    sigma_white, random_walk, tau = constants[0], constants[1], constants[2]
+    phi = 1.0
+    sigma_bd = 0.0
+    bias_normals = normals[:0]
+    white_normals = normals
+    if dt_s > 0.0:
+        phi = math.exp(-dt_s / tau)
+        sigma_bd = random_walk * math.sqrt(tau / 2.0 * -math.expm1(-2.0 * dt_s / tau))
+        bias_normals = normals[:3]
+        white_normals = normals[3:]
+    _mean_plus_noise(sums, count, bias, turn_on, phi, sigma_bd, bias_normals, sigma_white,
+                     white_normals, out)  # fmt: skip

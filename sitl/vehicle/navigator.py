@@ -431,8 +431,10 @@ class _Yaw:
     def sample(self, time_s: float) -> tuple[float, float, float]:
         if self._coeffs is None or time_s >= self._start_s + self._duration:
             return self._end, 0.0, 0.0
-        pos, vel, acc, _ = _quintic_eval(self._coeffs, max(time_s - self._start_s, 0.0))
-        return float(pos[0]), float(vel[0]), float(acc[0])
+        # On the coefficients as floats: the same IEEE operations as on the 1-element arrays.
+        coeffs = tuple(float(c[0]) for c in self._coeffs)
+        pos, vel, acc, _ = _quintic_eval(coeffs, max(time_s - self._start_s, 0.0))
+        return pos, vel, acc
 
     def turn_to(self, time_s: float, yaw: float, rate_max: float, acc_max: float) -> None:
         y0, r0, a0 = self.sample(time_s)
@@ -911,8 +913,10 @@ class Navigator:
         setpoint = Setpoint(pos, vel, acc, jerk, math.remainder(yaw, 2 * math.pi), yaw_rate)
         # One sum: finite iff every component is (a sum of finite values overflows only
         # beyond 1e308, far outside any setpoint).
-        add = np.add.reduce
-        finite = math.isfinite(float(add(pos) + add(vel) + add(acc) + add(jerk)) + yaw + yaw_rate)
+        finite = math.isfinite(
+            sum(pos.tolist()) + sum(vel.tolist()) + sum(acc.tolist()) + sum(jerk.tolist())
+            + yaw + yaw_rate
+        )  # fmt: skip
         if not finite:
             if self._last_setpoint is not None:
                 return self._last_setpoint
