@@ -7,6 +7,7 @@ random payloads, unknown messages) are counted and dropped: they never raise.
 
 from __future__ import annotations
 
+import math
 import struct
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -222,13 +223,16 @@ class Link:
         if time_s + 1e-9 < self._next_due_s:
             return []
         names = []
-        next_due = float("inf")
+        next_due = math.inf
+        reached = time_s + 1e-9
         for name, stream in self.streams.items():
-            if time_s + 1e-9 >= stream.next_s:
+            next_s = stream.next_s
+            if reached >= next_s:
                 names.append(name)
                 # Keep the grid but never fall behind by more than one interval.
-                stream.next_s = max(stream.next_s + stream.interval_s, time_s)
-            next_due = min(next_due, stream.next_s)
+                next_s = stream.next_s = max(next_s + stream.interval_s, time_s)
+            if next_s < next_due:
+                next_due = next_s
         self._next_due_s = next_due
         return names
 

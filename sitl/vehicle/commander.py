@@ -205,12 +205,13 @@ class Health:
 
         def put(bit: SensorBit, is_present: bool, is_enabled: bool, healthy: bool) -> None:
             nonlocal present, enabled, health
+            value = int(bit)  # plain ints: IntFlag arithmetic costs a Python call per operation
             if is_present:
-                present |= bit
+                present |= value
             if is_present and is_enabled:
-                enabled |= bit
+                enabled |= value
             if is_present and healthy:
-                health |= bit
+                health |= value
 
         put(SensorBit.GYRO_3D, True, True, self.gyro)
         put(SensorBit.ACCEL_3D, True, True, self.accel)

@@ -79,7 +79,7 @@ def _nan_to_zero(values: np.ndarray) -> np.ndarray:
     """``np.nan_to_num(values, nan=0.0)``, without its cost when every value is finite (the
     usual case: the array itself is returned, not changed)."""
     v = np.asarray(values, dtype=float)
-    if math.isfinite(float(np.add.reduce(v))):
+    if math.isfinite(sum(v.tolist()) if v.ndim == 1 else float(np.add.reduce(v))):
         return v
     return np.nan_to_num(v, nan=0.0)
 

@@ -33,6 +33,12 @@ class WindSample:
     force_ned_n: np.ndarray  # (3,) extra external force on the vehicle's CoM (thesis gust 4.60), N
 
 
+def _read_only_sample(wn: float, we: float) -> WindSample:
+    velocity, force = np.array((wn, we, 0.0)), np.zeros(3)
+    velocity.flags.writeable = force.flags.writeable = False
+    return WindSample(velocity, force)
+
+
 class Wind:
     """Mean wind + optional Dryden turbulence (velocity) + optional thesis gust (force).
 
@@ -70,6 +76,8 @@ class Wind:
         to_rad = math.radians(self.from_deg) + math.pi
         self._cn = math.cos(to_rad)
         self._ce = math.sin(to_rad)
+        # The last steady-wind sample (``sample``) and its north and east components.
+        self._steady: tuple[float, float, WindSample] | None = None
 
     @classmethod
     def calm(cls) -> Wind:
@@ -156,6 +164,12 @@ class Wind:
         we = speed * ce
         wd = 0.0
         turb = self.turbulence
+        gust = self.gust
+        if turb is None and gust is None:  # a steady wind: one read-only sample, kept
+            steady = self._steady
+            if steady is None or steady[0] != wn or steady[1] != we:
+                steady = self._steady = (wn, we, _read_only_sample(wn, we))
+            return steady[2]
         if turb is not None:
             rn = float(vel_ned_mps[0]) - wn
             re = float(vel_ned_mps[1]) - we
@@ -170,7 +184,6 @@ class Wind:
             wd = w
         velocity = np.array((wn, we, wd))
 
-        gust = self.gust
         if gust is None:
             force = np.zeros(3)
         else:
