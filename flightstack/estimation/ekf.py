@@ -150,6 +150,18 @@ def _imu_predict(pos, vel, q, P, F, gyro, accel, prev_gyro, prev_accel, bg, ba, 
 
 
 @njit(cache=True)
+def _imu_step(gyro_sum, pos, vel, q, P, F, gyro, accel, prev_gyro, prev_accel, bg, ba, dt_total,
+              q_rate, offsets, taus, q_out):  # type: ignore[no-untyped-def]  # fmt: skip
+    """``gyro`` added into ``gyro_sum``, then ``_imu_predict`` with its attitude into ``q_out``."""
+    for k in range(3):
+        gyro_sum[k] += gyro[k]
+    q_new = _imu_predict(pos, vel, q, P, F, gyro, accel, prev_gyro, prev_accel, bg, ba,
+                         dt_total, q_rate, offsets, taus)  # fmt: skip
+    for k in range(4):
+        q_out[k] = q_new[k]
+
+
+@njit(cache=True)
 def _gated_correct(P, H, R, innov, gate2, test, pos, vel, q, bg, ba):  # type: ignore[no-untyped-def]
     """``Ekf._correct``: the innovation test per component into ``test``; if every one is
     within the gate, the Joseph-form update (``_joseph_update``) and the error injection
@@ -657,26 +669,32 @@ class Ekf:
             return
         last_time["imu"] = time_s
         self._gyro_dt_s = time_s - prev_time if math.isfinite(prev_time) else None
-        self._gyro_sum += gyro  # a fresh array since the last read of ``state``
         self._gyro_count += 1
         prev_gyro, prev_accel = self._last_gyro, self._last_accel
         self._last_gyro, self._last_accel = gyro, accel
         self.stats.accepted["imu"] += 1
-        if not self.initialised or self.time_s is None or prev_gyro is None or prev_accel is None:
-            self.time_s = imu.time_s if self.time_s is None else max(self.time_s, imu.time_s)
+        filter_time = self.time_s
+        if not self.initialised or filter_time is None or prev_gyro is None or prev_accel is None:
+            self._gyro_sum += gyro
+            self.time_s = time_s if filter_time is None else max(filter_time, time_s)
             return
-        dt_total = imu.time_s - self.time_s
+        dt_total = time_s - filter_time
         if dt_total <= 0.0:  # a sample from before a given initial time: nothing to integrate
+            self._gyro_sum += gyro
             return
-        # Trapezoidal average of two point samples over the interval between them, the
-        # strapdown steps and the output offsets' decay: one compiled call.
-        self._update_q_rate()
-        self.q_frd_to_ned = _imu_predict(
-            self.pos_ned_m, self.vel_ned_mps, self.q_frd_to_ned, self.P, self._F, gyro, accel,
-            prev_gyro, prev_accel, self.gyro_bias_frd_radps, self.accel_bias_frd_mps2,
-            dt_total, self._q_rate, self._offsets, self._taus,
+        # The gyro summed for the body rates, the trapezoidal average of two point samples
+        # over the interval between them, the strapdown steps and the output offsets' decay:
+        # one compiled call.
+        if self._q_rate_params is not self.params:
+            self._update_q_rate()
+        q = np.empty(4)
+        _imu_step(
+            self._gyro_sum, self.pos_ned_m, self.vel_ned_mps, self.q_frd_to_ned, self.P, self._F,
+            gyro, accel, prev_gyro, prev_accel, self.gyro_bias_frd_radps,
+            self.accel_bias_frd_mps2, dt_total, self._q_rate, self._offsets, self._taus, q,
         )  # fmt: skip
-        self.time_s = imu.time_s
+        self.q_frd_to_ned = q
+        self.time_s = time_s
 
     def _update_q_rate(self) -> None:
         """Process noise per second and output time constants, from ``params`` (which a
