@@ -108,7 +108,8 @@ class Plant:
 
     @property
     def time_s(self) -> float:
-        return self.clock.time_s
+        clock = self.clock  # ``clock.time_s``, without a second property call (read often)
+        return clock.steps * clock.dt_s
 
     @property
     def x(self) -> np.ndarray:

@@ -122,7 +122,8 @@ class Simulator:
 
     @property
     def time_s(self) -> float:
-        return self.plant.time_s
+        clock = self.plant.clock  # ``plant.time_s``, read several times a cycle
+        return clock.steps * clock.dt_s
 
     @property
     def control_dt_s(self) -> float:
