@@ -138,13 +138,14 @@ def _allocate(control, mix, effectiveness, u_min, u_max, speed_max, unallocated)
 
 @njit(cache=True)
 def _allocate_wrench(thrust, torque, scale, control, mix, effectiveness, u_min, u_max,
-                     speed_max, unallocated):  # fmt: skip
+                     speed_max, unallocated, speeds):  # fmt: skip
     """``_allocate`` of the wrench (thrust N, torques N m) normalised by ``scale`` into
-    ``control``: one compiled call per allocation."""
+    ``control``, the speeds into ``speeds``: one compiled call per allocation (an array
+    returned to Python costs more than one passed in)."""
     control[0] = thrust * scale[0]
     for k in range(3):
         control[1 + k] = torque[k] * scale[1 + k]
-    return _allocate(control, mix, effectiveness, u_min, u_max, speed_max, unallocated)
+    speeds[:] = _allocate(control, mix, effectiveness, u_min, u_max, speed_max, unallocated)
 
 
 _F64 = np.dtype(np.float64)
@@ -212,10 +213,13 @@ class Allocator:
         """Rotor speed commands (rad/s) within the limits; non-finite demands give NaN speeds."""
         if type(torque_frd_nm) is not np.ndarray or torque_frd_nm.dtype != _F64:
             torque_frd_nm = np.asarray(torque_frd_nm, dtype=float)
-        return _allocate_wrench(
+        speeds = np.empty(self._mix.shape[0])
+        _allocate_wrench(
             float(thrust_n), torque_frd_nm, self._scale, self._control, self._mix,
             self._effectiveness, self._u_min, self._u_max, self._speed_max, self._unallocated,
+            speeds,
         )  # fmt: skip
+        return speeds
 
     @property
     def saturation(self) -> Saturation:

@@ -222,7 +222,7 @@ class Imu:
             normals = rng.standard_normal(12 if dt > 0.0 else 6)
             _both_readings(sums, self._offered, dt, g.bias, g._turn_on, g.constants,
                            a.bias, a._turn_on, a.constants, normals, gyro, accel)  # fmt: skip
-        sums[:] = 0.0
+        sums.fill(0.0)
         self._offered = 0
         return ImuSample(float(time_s), accel, gyro)
 

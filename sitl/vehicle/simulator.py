@@ -142,10 +142,11 @@ class Simulator:
             self._imu_count = 1
         readings = self.sensors.sample_cycle(time_s, truth, self._imu_sums, self._imu_count)
         self.autopilot.sense(readings)
-        self._command = self.autopilot.control(time_s, self.control_dt_s)
+        control_dt_s = self.control_dt_s
+        self._command = self.autopilot.control(time_s, control_dt_s)
         self._trigger_camera()
-        air = self.wind.sample(time_s, self.control_dt_s, truth.pos_ned_m, truth.vel_ned_mps)
-        self._imu_sums[:] = 0.0
+        air = self.wind.sample(time_s, control_dt_s, truth.pos_ned_m, truth.vel_ned_mps)
+        self._imu_sums.fill(0.0)
         self._imu_count = self.config.control_period_steps
         plant.step_many(
             self._imu_count, self._command, air.velocity_ned_mps, air.force_ned_n, self._imu_sums
