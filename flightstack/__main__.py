@@ -243,7 +243,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=0,
         metavar="N",
-        help="run under SCHED_FIFO priority N (1-99; needs CAP_SYS_NICE)",
+        help="real-time mode: SCHED_FIFO priority N (1-99) and idle CPUs kept quick to wake "
+        "(needs root or CAP_SYS_NICE; refused: logged, the flight goes on); 0: off",
     )
     fly.add_argument("--json", action="store_true", help="end with one JSON line of figures")
     fly.set_defaults(run=_fly)

@@ -10,8 +10,13 @@ quarter of a second of vehicle time without setpoints (reference/reliability.md 
   privilege and takes no CPU time from anyone: a waking task with a shorter slice than the
   running one preempts it at once. Older kernels take the call and ignore the slice.
 - ``request_realtime_priority``: SCHED_FIFO, above every time-shared task (CAP_SYS_NICE).
+- ``hold_wakeup_latency``: a PM QoS request that idle CPUs stay where they wake at once
+  (``/dev/cpu_dma_latency`` = 0 µs, as cyclictest asks by default). A halted CPU, in a
+  virtual machine above all, takes up to milliseconds to come back for a datagram: on an
+  otherwise idle 2-core VM, 4 % of the setpoints at ``--speedup 10`` were late for it.
+  The kernel keeps the request while the returned file stays open (root only).
 
-Both return None when done, else why not, for the caller to log; neither raises.
+Each returns None when done, else why not, for the caller to log; none raises.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ import ctypes
 import os
 import platform
 import struct
+from typing import IO
 
 SHORT_SLICE_NS = 100_000  # the kernel's minimum custom slice
 # sched_setattr's syscall number per architecture (asm-generic 274 for the newer ones).
@@ -28,6 +34,7 @@ _SCHED_SETATTR = {"x86_64": 314, "aarch64": 274, "arm64": 274, "riscv64": 274, "
 # deadline, period.
 _SCHED_ATTR = struct.Struct("=IIQiIQQQ")
 SCHED_OTHER = 0
+CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
 
 
 def request_short_slice(slice_ns: int = SHORT_SLICE_NS) -> str | None:
@@ -54,3 +61,20 @@ def request_realtime_priority(priority: int) -> str | None:
     except (PermissionError, OSError, AttributeError) as exc:
         return str(exc)
     return None
+
+
+def hold_wakeup_latency(
+    latency_us: int = 0, device: str = CPU_DMA_LATENCY
+) -> tuple[IO[bytes] | None, str | None]:
+    """Ask that no CPU sleeps deeper than ``latency_us`` allows; the request lasts until the
+    returned file is closed (or the process ends). (None, why not) when refused."""
+    try:
+        request = open(device, "wb", buffering=0)  # held open: the request
+    except OSError as exc:
+        return None, f"{device}: {exc.strerror or exc}"
+    try:
+        request.write(struct.pack("=i", latency_us))
+    except OSError as exc:
+        request.close()
+        return None, f"{device}: {exc.strerror or exc}"
+    return request, None

@@ -4,13 +4,18 @@ from __future__ import annotations
 
 import os
 import socket
+import struct
 import sys
 import time
 
 import pytest
 
 from flightstack.companion.link import UdpTransport
-from flightstack.scheduling import request_realtime_priority, request_short_slice
+from flightstack.scheduling import (
+    hold_wakeup_latency,
+    request_realtime_priority,
+    request_short_slice,
+)
 
 
 def test_the_short_slice_is_requested_without_privilege_or_explained():
@@ -24,6 +29,23 @@ def test_the_short_slice_is_requested_without_privilege_or_explained():
 
 def test_an_impossible_realtime_priority_is_explained_not_raised():
     assert isinstance(request_realtime_priority(1000), str)
+
+
+def test_the_wakeup_latency_request_is_held_until_closed(tmp_path):
+    device = tmp_path / "cpu_dma_latency"
+    device.write_bytes(b"")
+    request, error = hold_wakeup_latency(0, str(device))
+    assert error is None and request is not None
+    assert not request.closed  # the kernel drops a PM QoS request when its file closes
+    request.close()
+    assert device.read_bytes() == struct.pack("=i", 0)
+
+
+def test_a_refused_wakeup_latency_request_is_explained_not_raised(tmp_path):
+    missing = tmp_path / "no" / "cpu_dma_latency"
+    request, error = hold_wakeup_latency(0, str(missing))
+    assert request is None
+    assert error is not None and str(missing) in error
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="SO_TIMESTAMPNS is Linux's")

@@ -37,7 +37,11 @@ from flightstack.companion.supervisor import (
     StopRequest,
 )
 from flightstack.controllers.catalog import CONTROLLERS
-from flightstack.scheduling import request_realtime_priority, request_short_slice
+from flightstack.scheduling import (
+    hold_wakeup_latency,
+    request_realtime_priority,
+    request_short_slice,
+)
 from flightstack.vehicle_url import VehicleUrlError, parse_vehicle_url
 
 FLIGHT_KEYS = {
@@ -222,9 +226,21 @@ def run_flight(
     """Connect and fly ``prepared``; the result always comes back (no exception for what the
     vehicle does); ``LinkError`` only if the link cannot even be opened."""
     config = prepared.config
+    wakeup_request = None
     if config.realtime_priority > 0:
         apply_realtime_priority(config.realtime_priority, events)
+        wakeup_request = apply_wakeup_latency(events)
     apply_short_slice(events)  # nothing to do if SCHED_FIFO was granted
+    try:
+        return _fly(prepared, config, events, stop)
+    finally:
+        if wakeup_request is not None:
+            wakeup_request.close()
+
+
+def _fly(
+    prepared: PreparedFlight, config: FlightConfig, events: JsonLinesLog | Any, stop: StopRequest
+) -> FlightResult:
     url = parse_vehicle_url(config.url)
     transport = open_transport(url)
     link = VehicleLink(transport, system_id=config.system_id, component_id=config.component_id)
@@ -250,6 +266,17 @@ def apply_realtime_priority(priority: int, events: Any) -> None:
         events("realtime_priority_refused", {"priority": priority, "error": error})
         return
     events("realtime_priority", {"priority": priority})
+
+
+def apply_wakeup_latency(events: Any) -> IO[bytes] | None:
+    """Keep idle CPUs quick to wake while this flight runs (``scheduling``: a real-time loop
+    still waits for a halted CPU); refused (not root): logged, the flight goes on."""
+    request, error = hold_wakeup_latency()
+    if error is not None:
+        events("wakeup_latency_refused", {"error": error})
+        return None
+    events("wakeup_latency", {"max_us": 0})
+    return request
 
 
 def apply_short_slice(events: Any) -> None:

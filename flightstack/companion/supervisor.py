@@ -355,7 +355,7 @@ class Pilot:
             loop._advance(tick)
             yaw = yaw_of(loop.estimate.q_frd_to_ned)
             q = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
-            self.link.send_attitude_target(int(loop.time_s * 1e3 if loop.time_s else 0), q, 0.0,
+            self.link.send_attitude_target(round(loop.time_s * 1e3 if loop.time_s else 0), q, 0.0,
                                            None)  # fmt: skip
             return
         assert loop.time_s is not None
@@ -383,7 +383,7 @@ class Pilot:
         q = out.target.q_frd_to_ned
         rates = out.target.body_rate_frd_radps if self.config.rate_feedforward else None
         self.link.send_attitude_target(
-            int(out.time_s * 1e3),
+            round(out.time_s * 1e3),  # the IMU stamp, exactly: 8.012 s is 8012 ms
             (float(q[0]), float(q[1]), float(q[2]), float(q[3])),
             out.thrust_normalised,
             None if rates is None else (float(rates[0]), float(rates[1]), float(rates[2])),
