@@ -9,8 +9,11 @@ CSV: one row per setpoint sent: vehicle time, phase, reference, estimate, the la
 state (HIL_STATE_QUATERNION; empty when the vehicle provides none), the command
 (attitude, normalised thrust, body-rate feed-forward), the loop timing (estimate age,
 lateness) and the position controller's diagnostics (sliding surfaces, adaptive gains,
-disturbance estimates), flattened to ``name_i`` columns. Rows are flushed at least once a
-second of wall time, so a crash loses at most that (reference/reliability.md §5).
+disturbance estimates), flattened to ``name_i`` columns.
+
+Both files are written by a thread of their own (``files.BackgroundWriter``), so the control
+loop never waits for the disk; they are flushed every quarter of a second of wall time, so
+a crash loses at most that (reference/reliability.md §5).
 """
 
 from __future__ import annotations
@@ -21,15 +24,14 @@ import struct
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import IO
 
 import numpy as np
 
 from flightstack.companion.loop import ControlOutput
+from flightstack.files import BackgroundWriter
 from flightstack.state import VehicleState
 
 _STAMP = struct.Struct(">Q")
-FLUSH_PERIOD_S = 1.0
 
 BASE_COLUMNS = (
     ["time_s", "phase"]
@@ -48,7 +50,7 @@ class TlogRecorder:
     def __init__(self, path: str | Path, vehicle_time_s: Callable[[], float]) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = self.path.open("wb")
+        self._file = BackgroundWriter(self.path)
         self._epoch_us = int(time.time() * 1e6)
         self._vehicle_time_s = vehicle_time_s
         self.records = 0
@@ -59,8 +61,7 @@ class TlogRecorder:
         self.records += 1
 
     def close(self) -> None:
-        if not self._file.closed:
-            self._file.close()
+        self._file.close()
 
 
 def _flat(diagnostics: dict[str, float | np.ndarray]) -> dict[str, float]:
@@ -83,14 +84,11 @@ class FlightCsv:
         self, path: str | Path | None = None, clock: Callable[[], float] = time.monotonic
     ) -> None:
         self.path = Path(path) if path is not None else None
-        self._file: IO[str] | None = None
+        self._file: BackgroundWriter | None = None
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = self.path.open("w", newline="")
-            self._writer = csv.writer(self._file)
+            self._file = BackgroundWriter(self.path, clock=clock)
         self._diag_columns: list[str] | None = None
-        self._clock = clock
-        self._next_flush = clock() + FLUSH_PERIOD_S
         self._diag_keys: list[str] = []
         self._rows: list[np.ndarray] = []
         self._phases: list[str] = []
@@ -115,7 +113,7 @@ class FlightCsv:
             self._diag_columns = list(_flat(out.diagnostics))
             self._diag_keys = sorted(out.diagnostics)
             if self._file is not None:
-                self._writer.writerow(self.header)
+                self._file.write((",".join(self.header) + "\r\n").encode())
         sp, est, tgt = out.setpoint, out.estimate, out.target
         if truth is None:
             true_part: tuple[np.ndarray, ...] = (_NO_TRUTH,)
@@ -132,11 +130,7 @@ class FlightCsv:
         self._rows.append(row)
         self._phases.append(phase)
         if self._file is not None:
-            self._file.write(_csv_line(row, phase))
-            now = self._clock()
-            if now >= self._next_flush:
-                self._file.flush()
-                self._next_flush = now + FLUSH_PERIOD_S
+            self._file.write(_csv_line(row, phase).encode())
 
     def _diagnostics(self, diagnostics: dict[str, float | np.ndarray]) -> np.ndarray:
         """The diagnostics in the header's columns (NaN for any missing)."""
@@ -158,7 +152,7 @@ class FlightCsv:
         return out
 
     def close(self) -> None:
-        if self._file is not None and not self._file.closed:
+        if self._file is not None:
             self._file.close()
 
 
