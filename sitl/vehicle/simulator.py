@@ -129,26 +129,36 @@ class Simulator:
         return self.config.dt_s * self.config.control_period_steps
 
     def cycle(self) -> None:
-        """One control period: the sensors sample, the autopilot runs its control cycle, and
-        the plant integrates the held rotor commands for ``control_period_steps`` physics
-        steps in the wind of that period (one compiled call; the IMU averages those steps)."""
+        """One control period: the autopilot runs its control cycle on what it sensed, the
+        plant integrates the held rotor commands for ``control_period_steps`` physics steps
+        in the wind of that period (one compiled call; the IMU averages those steps), and
+        the sensors sample the period at its end, so the telemetry sent after the cycle
+        carries samples of the vehicle's time, not of one period before."""
         plant = self.plant
-        truth = plant.state_view  # read before the plant steps, kept by no one
+        if self._imu_count == 0:  # nothing sensed yet
+            self._sense()
         time_s = plant.time_s
-        if self._imu_count == 0:  # nothing integrated yet: the IMU feels the force right now
-            self._imu_sums[:3] = plant.specific_force_frd_mps2
-            self._imu_sums[3:] = truth.omega_frd_radps
-            self._imu_count = 1
-        readings = self.sensors.sample_cycle(time_s, truth, self._imu_sums, self._imu_count)
-        self.autopilot.sense(readings)
         self._command = self.autopilot.control(time_s, self.control_dt_s)
         self._trigger_camera()
+        truth = plant.state_view  # read before the plant steps, kept by no one
         air = self.wind.sample(time_s, self.control_dt_s, truth.pos_ned_m, truth.vel_ned_mps)
         self._imu_sums[:] = 0.0
         self._imu_count = self.config.control_period_steps
         plant.step_many(
             self._imu_count, self._command, air.velocity_ned_mps, air.force_ned_n, self._imu_sums
         )
+        self._sense()
+
+    def _sense(self) -> None:
+        """The sensors sample now and the autopilot takes the readings."""
+        plant = self.plant
+        truth = plant.state_view
+        if self._imu_count == 0:  # nothing integrated yet: the IMU feels the force right now
+            self._imu_sums[:3] = plant.specific_force_frd_mps2
+            self._imu_sums[3:] = truth.omega_frd_radps
+            self._imu_count = 1
+        readings = self.sensors.sample_cycle(plant.time_s, truth, self._imu_sums, self._imu_count)
+        self.autopilot.sense(readings)
 
     def _trigger_camera(self) -> None:
         """Shoot the frames the navigator asked for, with the pose the autopilot flew on."""
