@@ -9,6 +9,7 @@ import sys
 from flightstack.airframe import AirframeError
 from flightstack.companion.errors import CompanionError
 from flightstack.controllers.catalog import CONTROLLERS
+from flightstack.scheduling import DEFAULT_REALTIME_PRIORITY
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -241,10 +242,11 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument(
         "--realtime-priority",
         type=int,
-        default=0,
+        default=DEFAULT_REALTIME_PRIORITY,
         metavar="N",
         help="real-time mode: SCHED_FIFO priority N (1-99) and idle CPUs kept quick to wake "
-        "(needs root or CAP_SYS_NICE; refused: logged, the flight goes on); 0: off",
+        f"(default {DEFAULT_REALTIME_PRIORITY}; needs root or CAP_SYS_NICE, else logged and "
+        "the flight goes on time-shared); 0: off",
     )
     fly.add_argument("--json", action="store_true", help="end with one JSON line of figures")
     fly.set_defaults(run=_fly)

@@ -28,6 +28,7 @@ import struct
 from typing import IO
 
 SHORT_SLICE_NS = 100_000  # the kernel's minimum custom slice
+DEFAULT_REALTIME_PRIORITY = 20  # below the kernel's threaded interrupts (50)
 # sched_setattr's syscall number per architecture (asm-generic 274 for the newer ones).
 _SCHED_SETATTR = {"x86_64": 314, "aarch64": 274, "arm64": 274, "riscv64": 274, "armv7l": 380}
 # struct sched_attr, SCHED_ATTR_SIZE_VER0: size, policy, flags, nice, priority, runtime,

@@ -14,6 +14,8 @@
    setpoints in vehicle ms (target <= 250); from the vehicle's side: the longest gap between
    setpoints as received, in simulation ms (its tlog is stamped in simulation time). Each
    flight's load average (1 min) is reported with it: the figures depend on the machine.
+   The companion flies in ``flightstack fly``'s default real-time mode (SCHED_FIFO 20 and a
+   wake-up latency request, root only); ``--realtime-priority 0`` flies it time-shared.
 
 The last line is one JSON object; its keys carry their units (``flights``: one object each,
 the top-level flight figures are the worst of them).
@@ -41,6 +43,7 @@ from flightstack.controllers.catalog import build_controller
 from flightstack.estimation import Ekf
 from flightstack.measurements import SensorReadings
 from flightstack.reference import Helix
+from flightstack.scheduling import DEFAULT_REALTIME_PRIORITY
 from sitl import dynamics
 from sitl.plant import Plant
 from sitl.sensors import GpsNoise, SensorSuite
@@ -174,7 +177,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--flights", type=int, default=1, help="flights to fly, one by one")
     parser.add_argument("--skip-flight", action="store_true", help="only the control step")
     parser.add_argument(
-        "--realtime-priority", type=int, default=0, help="the companion's SCHED_FIFO priority"
+        "--realtime-priority",
+        type=int,
+        default=DEFAULT_REALTIME_PRIORITY,
+        help="the companion's real-time mode (SCHED_FIFO priority; 0: time-shared), as fly's",
     )
     args = parser.parse_args(argv)
     figures: dict[str, float | str] = dict(time_control_step(args.seconds))

@@ -68,6 +68,7 @@ from flightstack.estimation import Ekf, EkfParams, RawMeasurements, StateEstimat
 from flightstack.frames import yaw_of
 from flightstack.geodetic import Home, earth_field_ned_ga
 from flightstack.measurements import SensorReadings
+from flightstack.scheduling import DEFAULT_REALTIME_PRIORITY
 from flightstack.state import VehicleState
 from flightstack.vehicle_url import DEFAULT_VEHICLE_URL
 
@@ -141,7 +142,9 @@ class FlightConfig:
     max_position_error_m: float = 5.0
     system_id: int = 245
     component_id: int = 191
-    realtime_priority: int = 0  # SCHED_FIFO priority of the companion process; 0: normal
+    # Real-time mode (``daemon.run_flight``): SCHED_FIFO at this priority, as PX4 on Linux
+    # runs its tasks when it may; 0: time-shared.
+    realtime_priority: int = DEFAULT_REALTIME_PRIORITY
 
 
 class _MissionLink:
