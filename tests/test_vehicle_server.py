@@ -253,3 +253,25 @@ def test_mission_current_reports_the_mission_state():
     assert set(seen) <= {M.MISSION_STATE_ACTIVE, M.MISSION_STATE_COMPLETE}
     sim.autopilot.mission.clear()
     assert states(1.5)[-1] == M.MISSION_STATE_NO_MISSION
+
+
+def test_the_imu_leaves_with_the_vehicle_time_of_the_true_state():
+    """Each period's sensor samples go out after it with the vehicle's time: a HIGHRES_IMU
+    and the HIL_STATE_QUATERNION sent with it carry the same stamp (a companion measures its
+    estimate's age from that stamp)."""
+    ours, theirs = LoopbackTransport.pair()
+    sim = Simulator(SimulatorConfig(seed=2))
+    rates = {"HIGHRES_IMU": 250.0, "HIL_STATE_QUATERNION": 50.0}
+    server = VehicleServer(sim, [Link("onboard", ours, 1, rates_hz=rates)])
+    gcs = Gcs(theirs)
+    pairs = 0
+    for _ in range(100):
+        server.poll()
+        sim.cycle()
+        server.publish()
+        sent = {m.get_type(): m.time_usec for m in gcs.messages()}
+        assert sent["HIGHRES_IMU"] == round(sim.time_s * 1e6)
+        if "HIL_STATE_QUATERNION" in sent:
+            assert sent["HIL_STATE_QUATERNION"] == sent["HIGHRES_IMU"]
+            pairs += 1
+    assert pairs >= 19
