@@ -68,6 +68,7 @@ from flightstack.estimation import Ekf, EkfParams, RawMeasurements, StateEstimat
 from flightstack.frames import yaw_of
 from flightstack.geodetic import Home, earth_field_ned_ga
 from flightstack.measurements import SensorReadings
+from flightstack.scheduling import DEFAULT_REALTIME_PRIORITY
 from flightstack.state import VehicleState
 from flightstack.vehicle_url import DEFAULT_VEHICLE_URL
 
@@ -141,7 +142,9 @@ class FlightConfig:
     max_position_error_m: float = 5.0
     system_id: int = 245
     component_id: int = 191
-    realtime_priority: int = 0  # SCHED_FIFO priority of the companion process; 0: normal
+    # Real-time mode (``daemon.run_flight``): SCHED_FIFO at this priority, as PX4 on Linux
+    # runs its tasks when it may; 0: time-shared.
+    realtime_priority: int = DEFAULT_REALTIME_PRIORITY
 
 
 class _MissionLink:
@@ -355,7 +358,7 @@ class Pilot:
             loop._advance(tick)
             yaw = yaw_of(loop.estimate.q_frd_to_ned)
             q = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
-            self.link.send_attitude_target(int(loop.time_s * 1e3 if loop.time_s else 0), q, 0.0,
+            self.link.send_attitude_target(round(loop.time_s * 1e3 if loop.time_s else 0), q, 0.0,
                                            None)  # fmt: skip
             return
         assert loop.time_s is not None
@@ -383,7 +386,7 @@ class Pilot:
         q = out.target.q_frd_to_ned
         rates = out.target.body_rate_frd_radps if self.config.rate_feedforward else None
         self.link.send_attitude_target(
-            int(out.time_s * 1e3),
+            round(out.time_s * 1e3),  # the IMU stamp, exactly: 8.012 s is 8012 ms
             (float(q[0]), float(q[1]), float(q[2]), float(q[3])),
             out.thrust_normalised,
             None if rates is None else (float(rates[0]), float(rates[1]), float(rates[2])),
