@@ -141,3 +141,39 @@ def test_positive_tiles_show_enough_visible_insects():
     assert 0.3 < pos.mean() < 0.7  # dropped positives are redrawn as positives
     assert (tiles.insects[pos] >= POSITIVE_MIN_INSECTS).all()
     assert (tiles.insects[~pos] == 0).all()
+
+
+def test_insect_maps_mark_the_insects_of_positive_tiles_only():
+    from sitl.world.tiles import INSECT_MAP_CELL_PX, MAP_IGNORE, MAP_INSECT, render_tiles
+
+    tiles = render_tiles(5, 40, tile_px=96, tiles_per_world=20)
+    side = 96 // INSECT_MAP_CELL_PX
+    assert tiles.insect_map.shape == (40, side, side) and tiles.insect_map.dtype == np.int8
+    pos = tiles.labels == 1
+    assert (tiles.insect_map[~pos] == 0).all()  # nothing of an insect reaches a negative
+    marked = (tiles.insect_map[pos] == MAP_INSECT).sum(axis=(1, 2))
+    # Each showing insect marks its centre's cell; neighbours may share a cell.
+    assert (marked >= 1).all() and (marked <= tiles.insects[pos]).all()
+    assert (marked >= 0.5 * tiles.insects[pos]).mean() > 0.9
+    assert (tiles.insect_map[pos] == MAP_IGNORE).any()
+
+
+def test_insect_map_cells():
+    from sitl.world.tiles import insect_map
+
+    one = insect_map(
+        8,
+        (np.array([13.0]), np.array([2.0])),
+        (np.array([10.0]), np.array([0.0]), np.array([16.0]), np.array([3.0])),
+    )
+    assert one[0, 3] == 1  # pixel (u 13, v 2) is in cell (row 0, column 3)
+    assert set(np.unique(one[0:2, 2:5])) == {-1, 1} and one[3, 3] == 0
+    assert (one[:, 6:] == 0).all()
+
+
+def test_dense_young_hoppers_make_a_positive_tile():
+    from sitl.world.tiles import POSITIVE_DENSE_MIN_INSECTS, POSITIVE_MIN_INSECTS, is_positive
+
+    assert is_positive((POSITIVE_MIN_INSECTS, POSITIVE_MIN_INSECTS))
+    assert not is_positive((POSITIVE_DENSE_MIN_INSECTS - 1, POSITIVE_MIN_INSECTS - 1))
+    assert is_positive((POSITIVE_DENSE_MIN_INSECTS, 0))  # a band of 2 px 3rd instars

@@ -7,11 +7,17 @@ Label rule (what "tile accuracy" means):
 - **positive (1)**: at least ``POSITIVE_MIN_INSECTS`` insects show wholly in the tile, each
   at least ``POSITIVE_MIN_LENGTH_PX`` long: locusts are *visibly* there, at a local density
   (3 per ~1.7 m² tile at 30 m) above FAO's "isolated" (< 1 /m²), i.e. the tile is on an
-  infested patch (a band or a swarm, or a dense solitarious group);
+  infested patch (a band or a swarm, or a dense solitarious group); or at least
+  ``POSITIVE_DENSE_MIN_INSECTS`` show wholly (of any visible length): a band of young
+  hoppers, 2 px specks each but a dozen or more to the tile;
 - **negative (0)**: no part of any insect (body or shadow) reaches into the tile;
-- anything else (one or two insects, insects cut by the edge, or smaller than
-  ``POSITIVE_MIN_LENGTH_PX``: a lone camouflaged adult, young hoppers of 1-2 px) is
-  ambiguous and dropped. See docs/world.md, "Tile labels".
+- anything else (a few insects, insects cut by the edge, or a few smaller than
+  ``POSITIVE_MIN_LENGTH_PX``: a lone camouflaged adult, scattered young hoppers) is
+  ambiguous and dropped. See docs/world.md, "Tiles and the label rule".
+
+Each tile also carries an *insect map* (``insect_map``): per 4×4 px cell (the stride of the
+FCN's score map), whether a visible insect's centre lies in it, so that training can tell
+the network where the locusts of a tile are, not only that they are there.
 
 Tiles come from worlds seeded by ``SeedSequence([TILE_DOMAIN, seed, world_index])``, so tile
 sets made with different ``seed`` values share no world, no pose and no insect: train on
@@ -43,10 +49,19 @@ MIN_VISIBLE_LENGTH_PX = 2.0
 #: A positive tile shows at least this many whole insects ...
 POSITIVE_MIN_INSECTS = 3
 #: ... each at least this long in the image (px): a 4th-instar hopper (33 mm) or an adult
-#: (60-90 mm) at 20-40 m; a 3rd instar (20 mm) is ~2 px at 30 m and does not count.
+#: (60-90 mm) at 20-40 m; a 3rd instar (20 mm) is ~2 px at 30 m and does not count ...
 POSITIVE_MIN_LENGTH_PX = 3.0
+#: ... or at least this many whole insects that show (``MIN_VISIBLE_LENGTH_PX``): a band
+#: of 3rd-instar hoppers, 2 px specks at 30 m but a dozen or more to a tile (20 /m² and
+#: up over its ~1.7 m²), which no solitarious patch (at most 5 /m²) reaches.
+POSITIVE_DENSE_MIN_INSECTS = 12
 #: Side of the square world each batch of tiles is drawn from (m).
 TILE_WORLD_SIDE_M = 90.0
+#: Side (px) of a cell of a tile's insect map: the LocustFCN's score-map stride.
+INSECT_MAP_CELL_PX = 4
+#: Insect-map values: no insect near, an insect's centre (one that shows), or neither
+#: (a cell an insect's body, shadow or blur touches, or next to a centre: not scored).
+MAP_EMPTY, MAP_INSECT, MAP_IGNORE = 0, 1, -1
 
 _HARD_KINDS = tuple(OBJECT_KINDS.index(k) for k in ("pellet", "twig", "rock", "shrub", "pebble"))
 
@@ -62,13 +77,14 @@ class TileSet:
     gsd_m: np.ndarray  # at the tile centre
     tilt_rad: np.ndarray
     yaw_rad: np.ndarray
-    insects: np.ndarray  # insects that show in the tile
+    insects: np.ndarray  # insects that show wholly in the tile (MIN_VISIBLE_LENGTH_PX)
     patch_id: np.ndarray  # the aimed patch, -1 for negatives
     stage: np.ndarray  # "hopper" | "adult" | "" (negatives)
     phase: np.ndarray  # "solitary" | "gregarious" | ""
     density_per_m2: np.ndarray  # the aimed patch's, 0 for negatives
     negative_kind: np.ndarray  # "desert" | "pebble" | "pellet" | "twig" | "rock" | "shrub" | ""
     centre_ne_m: np.ndarray  # (N, 2) ground under the tile centre, in its world
+    insect_map: np.ndarray  # (N, S, S) int8 per INSECT_MAP_CELL_PX cell: MAP_* values
     meta: dict[str, object] = field(default_factory=dict)
 
     def __len__(self) -> int:
@@ -114,6 +130,8 @@ def render_tiles(
             f"altitude_range_m must be increasing and above 0.5 m, got {altitude_range_m}"
         )
     images = np.zeros((count, tile_px, tile_px, 3), dtype=np.uint8)
+    cells = -(-tile_px // INSECT_MAP_CELL_PX)
+    maps = np.zeros((count, cells, cells), dtype=np.int8)
     rows: list[tuple] = []
     bar = None
     if progress:
@@ -142,8 +160,9 @@ def render_tiles(
                              max_tilt_rad, hard_negative_fraction, patches_union)  # fmt: skip
             if tile is None:
                 continue
-            img, row = tile
+            img, insect_map, row = tile
             images[len(rows)] = img
+            maps[len(rows)] = insect_map
             rows.append((world_seed, *row))
             made += 1
             # The class is drawn per kept tile, so dropped (ambiguous) positives are
@@ -169,6 +188,7 @@ def render_tiles(
         density_per_m2=np.array(cols[10], dtype=float),
         negative_kind=np.array(cols[11], dtype="<U8"),
         centre_ne_m=np.array(cols[12], dtype=float).reshape(-1, 2),
+        insect_map=maps,
         meta={"seed": int(seed), "tile_px": tile_px, "camera": camera.name},
     )
 
@@ -177,7 +197,7 @@ def _one_tile(
     rng: np.random.Generator, world: World, camera: Camera, tile_px: int, positive: bool,
     altitude_range_m: tuple[float, float], max_tilt_rad: float, hard_fraction: float,
     patches_union: shapely.Geometry,
-) -> tuple[np.ndarray, tuple] | None:  # fmt: skip
+) -> tuple[np.ndarray, np.ndarray, tuple] | None:  # fmt: skip
     altitude = float(rng.uniform(*altitude_range_m))
     yaw = float(rng.uniform(-math.pi, math.pi))
     tilt_dir = rng.uniform(0, 2 * math.pi)
@@ -215,8 +235,8 @@ def _one_tile(
         geo = frame_geometry(camera, pos, q, window)
     except RenderError:
         return None
-    shown, touched = _insects_in_tile(world, geo, tile_px)
-    if positive and shown < POSITIVE_MIN_INSECTS:
+    shown, touched, insect_map = _insects_in_tile(world, geo, tile_px)
+    if positive and not is_positive(shown):
         return None
     if not positive and touched:
         return None
@@ -226,19 +246,28 @@ def _one_tile(
     gsd = altitude / ray[2] * ray_cam[2] / np.linalg.norm(ray_cam) / camera.intrinsics[0, 0]
     if positive:
         p = world.patches[patch_id]
-        info = (1, altitude, gsd, tilt, yaw, shown, patch_id, p.stage, p.phase,
+        info = (1, altitude, gsd, tilt, yaw, shown[0], patch_id, p.stage, p.phase,
                 p.density_per_m2, "", centre)  # fmt: skip
     else:
         info = (0, altitude, gsd, tilt, yaw, 0, -1, "", "", 0.0, negative_kind, centre)
-    return img, info
+    return img, insect_map, info
 
 
-def _insects_in_tile(world: World, geo, tile_px: int) -> tuple[int, bool]:  # type: ignore[no-untyped-def]
-    """How many insects show wholly in the tile at ``POSITIVE_MIN_LENGTH_PX`` or more, and
-    whether any insect touches it."""
+def is_positive(shown: tuple[int, int]) -> bool:
+    """The label rule on (insects that show wholly, those of them that count)."""
+    visible, counting = shown
+    return counting >= POSITIVE_MIN_INSECTS or visible >= POSITIVE_DENSE_MIN_INSECTS
+
+
+def _insects_in_tile(  # type: ignore[no-untyped-def]
+    world: World, geo, tile_px: int
+) -> tuple[tuple[int, int], bool, np.ndarray]:
+    """(insects that show wholly in the tile, those at ``POSITIVE_MIN_LENGTH_PX`` or more),
+    whether any insect touches it, and the tile's insect map (``insect_map``)."""
+    cells = -(-tile_px // INSECT_MAP_CELL_PX)
     bodies, shadows = insect_capsules(world, geo)
     if len(bodies) == 0:
-        return 0, False
+        return (0, 0), False, np.zeros((cells, cells), dtype=np.int8)
     u0, v0, s = geo.project(bodies.n0, bodies.e0)
     u1, v1, _ = geo.project(bodies.n1, bodies.e1)
     r = bodies.radius_m * s
@@ -256,8 +285,38 @@ def _insects_in_tile(world: World, geo, tile_px: int) -> tuple[int, bool]:  # ty
         (np.minimum(u0, u1) - r >= -0.5) & (np.maximum(u0, u1) + r <= edge)
         & (np.minimum(v0, v1) - r >= -0.5) & (np.maximum(v0, v1) + r <= edge)
     )  # fmt: skip
-    shown = int(np.count_nonzero(inside & (length >= POSITIVE_MIN_LENGTH_PX)))
-    return shown, bool(np.any(touched))
+    counting = int(np.count_nonzero(inside & (length >= POSITIVE_MIN_LENGTH_PX)))
+    visible = inside & (length >= MIN_VISIBLE_LENGTH_PX)
+    centres = (0.5 * (u0 + u1)[visible], 0.5 * (v0 + v1)[visible])
+    boxes = (lo_u[touched], lo_v[touched], hi_u[touched], hi_v[touched])
+    shown = (int(np.count_nonzero(visible)), counting)
+    return shown, bool(np.any(touched)), insect_map(cells, centres, boxes)
+
+
+def insect_map(
+    cells: int,
+    centres_uv: tuple[np.ndarray, np.ndarray],
+    boxes_uv: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+) -> np.ndarray:
+    """A tile's (cells, cells) int8 map: ``MAP_INSECT`` where a visible insect's centre
+    lies, ``MAP_IGNORE`` on the cells around it and on any cell an insect's box (body,
+    shadow, blur) touches, ``MAP_EMPTY`` elsewhere. A cell covers pixels
+    ``[INSECT_MAP_CELL_PX·i, INSECT_MAP_CELL_PX·(i + 1))``; centres are at pixel centres."""
+    out = np.zeros((cells, cells), dtype=np.int8)
+    c = INSECT_MAP_CELL_PX
+
+    def cell(x: np.ndarray) -> np.ndarray:
+        return np.clip(np.floor((x + 0.5) / c).astype(np.int64), 0, cells - 1)
+
+    lo_u, lo_v, hi_u, hi_v = (cell(x) for x in boxes_uv)
+    for a, b, d, e in zip(lo_v, lo_u, hi_v, hi_u, strict=True):
+        out[a : d + 1, b : e + 1] = MAP_IGNORE
+    cu, cv = (cell(x) for x in centres_uv)
+    for i, j in zip(cv, cu, strict=True):
+        block = out[max(i - 1, 0) : i + 2, max(j - 1, 0) : j + 2]
+        block[block == MAP_EMPTY] = MAP_IGNORE
+    out[cv, cu] = MAP_INSECT
+    return out
 
 
 def _negative_target(
