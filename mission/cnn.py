@@ -97,8 +97,10 @@ class LocustFCN(nn.Module):
     same normalisation on maps four times smaller (batch norm on the full-resolution map
     took 41 % of the earlier version's training step, torch.profiler on 2 cores). The first
     layer is wider than the thesis's (24 filters): camouflaged solitarious adults differ
-    from twigs only in 1–2 px details (not yet enough for it to find them: its solitarious
-    recall is still 0 %, docs/detection.md). About 0.4 % of the thesis CNN's parameters.
+    from twigs only in 1–2 px details (not yet enough for it to find them: trained on insect
+    maps it finds 55 % of solitarious hopper tiles, no adult tile; docs/detection.md).
+    ``pool`` is the tile-level head, apart so that training can also score the map per
+    cell (``mission.training.insect_map_loss``). About 0.4 % of the thesis CNN's parameters.
     """
 
     #: Sharpness ``r`` of the log-sum-exp pooling, ``log(mean(exp(r·s))) / r``.
@@ -123,8 +125,13 @@ class LocustFCN(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Logits (N, 2): ``[0, s]`` with ``s`` the LSE pool of the tile's score map."""
-        r = self.LSE_SHARPNESS
-        s = chunked(self.score_map, x).flatten(1)
+        return self.pool(chunked(self.score_map, x))
+
+    @classmethod
+    def pool(cls, score_map: torch.Tensor) -> torch.Tensor:
+        """Tile logits (N, 2) of score maps (N, 1, h, w): ``[0, LSE pool]``."""
+        r = cls.LSE_SHARPNESS
+        s = score_map.flatten(1)
         s = (torch.logsumexp(r * s, dim=1, keepdim=True) - math.log(s.shape[1])) / r
         return torch.cat([torch.zeros_like(s), s], dim=1)
 

@@ -27,16 +27,16 @@ from mission.detections_io import DetectionLog, write_products
 #: Training data defaults of the shipped weights (seeds disjoint from the benchmark's).
 TRAIN_SEED = 1
 #: Tiles and epochs of each architecture's shipped weights (their .json records the rest).
-TRAIN_RECIPES = {"thesis_cnn": (3000, 16), "locust_fcn": (6000, 4)}
+TRAIN_RECIPES = {"thesis_cnn": (3000, 16), "locust_fcn": (8000, 6)}
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Add these subcommands to the ``mission`` parser."""
     p = subparsers.add_parser("train", help="train the locust CNN on rendered tiles")
     p.add_argument("--seed", type=int, default=TRAIN_SEED, help="tile generator seed")
-    p.add_argument("--count", type=int, help="tiles to render (3000 thesis_cnn, 6000 locust_fcn)")
+    p.add_argument("--count", type=int, help="tiles to render (3000 thesis_cnn, 8000 locust_fcn)")
     p.add_argument("--architecture", default="thesis_cnn", choices=sorted(ARCHITECTURES))
-    p.add_argument("--epochs", type=int, help="16 thesis_cnn, 4 locust_fcn")
+    p.add_argument("--epochs", type=int, help="16 thesis_cnn, 6 locust_fcn")
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
     p.add_argument("--torch-seed", type=int, default=0)
@@ -120,6 +120,7 @@ def _train(args: argparse.Namespace) -> int:
         tiles = render_tiles(args.seed, args.count, progress=not args.no_progress)
         render_s = time.perf_counter() - started
         result = train(tiles.images, tiles.labels, config, progress=not args.no_progress,
+                       insect_maps=tiles.insect_map,
                        on_epoch=lambda r: print(
                            f"epoch {r.epoch}: train loss {r.train_loss:.4f}, val loss "
                            f"{r.val_loss:.4f}, val accuracy {100 * r.val_accuracy:.2f} %",

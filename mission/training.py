@@ -11,6 +11,9 @@ stores JPEGs), a lens blur and an exposure/white-balance gain, as the image augm
 of Buslaev et al. (*Albumentations*, Information 2020); the learning rate follows a cosine
 decay (Loshchilov and Hutter, *SGDR*, ICLR 2017), and the forward pass runs in bfloat16
 autocast (oneDNN; fp32 master weights): 1.2–1.7× faster per training step on this CPU.
+Networks with a score map (the FCN) are also told where the insects are: a per-cell loss
+against the tiles' insect maps (``insect_map_loss``). The decision threshold is chosen on
+the validation tiles raw and as the camera's JPEGs (``choose_threshold``).
 """
 
 from __future__ import annotations
@@ -30,6 +33,10 @@ from tqdm import tqdm
 
 from mission.classifier import Classifier, WeightsMetadata, save_weights, tiles_to_tensor
 from mission.cnn import INPUT_PX, CnnError, build_model
+
+#: Quality of the survey camera's JPEGs, which keep full chroma (4:4:4): as
+#: sitl.world.capture's, not imported (training on other data needs no simulator).
+JPEG_QUALITY = 92
 
 
 @dataclass(frozen=True)
@@ -59,17 +66,32 @@ class TrainConfig:
     weight_decay: float = 1e-4
     #: "bfloat16" (autocast of the forward pass) or "float32".
     precision: str = "bfloat16"
+    #: Weight of the per-cell insect-map loss beside the tile loss (networks with a score
+    #: map, given insect maps): the renderer knows where every insect is, so the score
+    #: map is told which 4×4 px cells hold one, not only whether the tile does.
+    map_weight: float = 1.0
+    #: Weight of an insect cell against an empty one in that loss (insects are sparse) ...
+    map_pos_weight: float = 4.0
+    #: ... shared, in a tile of more insect cells than this, among them: a band's hundred
+    #: insects do not outweigh the three or four of a solitarious group.
+    map_cells_per_tile: int = 8
+    #: Share of the JPEG round trips that keep full chroma (4:4:4, as the survey camera);
+    #: the others subsample it 4:2:0, as most cameras do.
+    jpeg_full_chroma_fraction: float = 0.5
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or self.threads < 1:
             raise CnnError("epochs, batch_size and threads must be >= 1")
         if self.precision not in ("bfloat16", "float32"):
             raise CnnError(f"precision must be bfloat16 or float32, got {self.precision!r}")
-        for name in ("jpeg_fraction", "blur_fraction", "final_lr_fraction"):
+        for name in ("jpeg_fraction", "blur_fraction", "final_lr_fraction",
+                     "jpeg_full_chroma_fraction"):  # fmt: skip
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise CnnError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if not 0.0 <= self.gain_sigma < 0.5 or self.weight_decay < 0.0:
             raise CnnError("gain_sigma must be in [0, 0.5) and weight_decay >= 0")
+        if self.map_weight < 0.0 or self.map_pos_weight <= 0.0 or self.map_cells_per_tile < 1:
+            raise CnnError("map_weight must be >= 0, map_pos_weight > 0, map_cells_per_tile >= 1")
         if not 0.0 < self.validation_fraction < 1.0:
             raise CnnError(f"validation_fraction must be in (0, 1), got {self.validation_fraction}")
         if not (math.isfinite(self.learning_rate) and self.learning_rate > 0.0):
@@ -140,12 +162,16 @@ def jpeg_round_trip(
     fraction: float,
     rng: np.random.Generator,
     quality: tuple[int, int] = (75, 95),
+    full_chroma: bool = False,
 ) -> np.ndarray:
-    """A copy of ``images`` with ``fraction`` of them JPEG-encoded and decoded (seeded)."""
+    """A copy of ``images`` with ``fraction`` of them JPEG-encoded and decoded (seeded);
+    chroma subsampled 4:2:0 (OpenCV's default), or kept whole (4:4:4) if ``full_chroma``."""
     out = images.copy()
+    extra = [cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444]
     for k in np.flatnonzero(rng.uniform(size=len(images)) < fraction):
         q = int(rng.integers(quality[0], quality[1] + 1))
-        ok, buf = cv2.imencode(".jpg", images[k][:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, q])
+        params = [cv2.IMWRITE_JPEG_QUALITY, q] + (extra if full_chroma else [])
+        ok, buf = cv2.imencode(".jpg", images[k][:, :, ::-1], params)
         decoded = cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else None
         if decoded is not None:
             out[k] = decoded[:, :, ::-1]
@@ -166,12 +192,15 @@ def augment_tiles(tiles: np.ndarray, config: TrainConfig, rng: np.random.Generat
     )
     jpeg = rng.uniform(size=n) < config.jpeg_fraction
     quality = rng.integers(70, 96, n)
+    full_chroma = rng.uniform(size=n) < config.jpeg_full_chroma_fraction
     out = tiles.copy()
     for k in np.flatnonzero(blur):
         out[k] = cv2.GaussianBlur(out[k], (0, 0), float(sigma[k]))
     out = np.clip(out * gain[:, None, None, :].astype(np.float32) + 0.5, 0, 255).astype(np.uint8)
     for k in np.flatnonzero(jpeg):
         params = [cv2.IMWRITE_JPEG_QUALITY, int(quality[k])]
+        if full_chroma[k]:
+            params += [cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444]
         ok, buf = cv2.imencode(".jpg", out[k][:, :, ::-1], params)
         decoded = cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else None
         if decoded is not None:
@@ -181,7 +210,17 @@ def augment_tiles(tiles: np.ndarray, config: TrainConfig, rng: np.random.Generat
 
 def dihedral(x: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
     """Each tile of a batch (N, C, H, W) under one of the eight symmetries of the square."""
-    ops = torch.randint(0, 8, (len(x),), generator=generator)
+    return apply_dihedral(x, dihedral_ops(len(x), generator))
+
+
+def dihedral_ops(count: int, generator: torch.Generator) -> torch.Tensor:
+    """One of the eight symmetries of the square (0–7) per tile, drawn from ``generator``."""
+    return torch.randint(0, 8, (count,), generator=generator)
+
+
+def apply_dihedral(x: torch.Tensor, ops: torch.Tensor) -> torch.Tensor:
+    """Tile k of (N, C, H, W) under symmetry ``ops[k]``: ``op % 4`` quarter turns, then a
+    mirror if ``op >= 4``; tiles and their insect maps take the same ``ops``."""
     out = torch.empty_like(x)
     for op in range(8):
         mask = ops == op
@@ -207,18 +246,55 @@ def _evaluate(
     return sum(losses) / len(x_all), np.concatenate(probs)
 
 
+def check_insect_maps(maps: Any, count: int) -> None:
+    """Insect maps (N, 32, 32) int8 of ``sitl.world.tiles.insect_map``: 1, 0 or -1."""
+    side = INPUT_PX // MAP_CELL_PX
+    if not isinstance(maps, np.ndarray) or maps.shape != (count, side, side):
+        shape = getattr(maps, "shape", None)
+        raise CnnError(f"insect maps: expected ({count}, {side}, {side}), got {shape}")
+    if not np.isin(maps, (-1, 0, 1)).all():
+        raise CnnError("insect maps: values must be 1 (insect), 0 (none) or -1 (not scored)")
+
+
+def insect_map_loss(
+    score_map: torch.Tensor, maps: torch.Tensor, pos_weight: float, cells_per_tile: int = 10**9
+) -> torch.Tensor:
+    """Mean weighted binary cross-entropy of score logits (N, 1, h, w) against insect maps
+    (N, 1, h, w; 1 insect, 0 none, -1 not scored) over the scored cells: an empty cell
+    weighs 1, an insect cell ``pos_weight``, shared among a tile's insect cells beyond
+    ``cells_per_tile`` of them."""
+    scored = (maps >= 0).float()
+    target = (maps > 0).float()
+    per_tile = target.sum(dim=(1, 2, 3), keepdim=True)
+    share = (cells_per_tile / per_tile.clamp(min=1.0)).clamp(max=1.0)
+    weight = scored * (1.0 - target) + target * pos_weight * share
+    loss = nn.functional.binary_cross_entropy_with_logits(
+        score_map.float(), target, weight=weight, reduction="sum"
+    )
+    return loss / scored.sum().clamp(min=1.0)
+
+
+#: Side (px) of a score-map cell of the networks that have one (two 2×2 pools).
+MAP_CELL_PX = 4
+
+
 def train(
     images: np.ndarray,
     labels: np.ndarray,
     config: TrainConfig = TrainConfig(),
     progress: bool = True,
     on_epoch: Callable[[EpochRecord], None] | None = None,
+    insect_maps: np.ndarray | None = None,
 ) -> TrainResult:
-    """Train a fresh network on uint8 tiles (N, 128, 128, 3) and labels (N,) in {0, 1}."""
+    """Train a fresh network on uint8 tiles (N, 128, 128, 3) and labels (N,) in {0, 1};
+    ``insect_maps`` (the tile set's) add the per-cell loss to networks with a score map."""
     check_dataset(images, labels)
     labels = np.asarray(labels, dtype=np.int64)
+    if insect_maps is not None:
+        check_insect_maps(insect_maps, len(images))
     train_idx, val_idx = split_indices(len(images), config.validation_fraction, config.split_seed)
     x_train, y_train = images[train_idx], labels[train_idx]
+    m_train = insect_maps[train_idx] if insect_maps is not None else None
     rng = np.random.default_rng([config.torch_seed, config.split_seed, 0x1BE6])
     x_val, y_val = images[val_idx], labels[val_idx]
     mean = tuple(float(v) for v in x_train.reshape(-1, 3).mean(0) / 255.0)
@@ -242,6 +318,9 @@ def train(
             lambda step: floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * step / steps)),
         )
         bf16 = config.precision == "bfloat16"
+        score_map = getattr(model, "score_map", None)
+        pool = getattr(model, "pool", None)
+        use_maps = m_train is not None and config.map_weight > 0 and callable(score_map)
         result = TrainResult(model, mean, std)  # type: ignore[arg-type]
         for epoch in range(1, config.epochs + 1):
             model.train()
@@ -259,17 +338,30 @@ def train(
                 idx = order[start : start + config.batch_size]
                 batch = augment_tiles(x_train[idx], config, rng) if config.augment else x_train[idx]
                 x = tiles_to_tensor(batch, mean, std)
+                maps = torch.from_numpy(m_train[idx])[:, None] if use_maps else None  # type: ignore[index]
                 if config.augment:
-                    x = dihedral(x, generator)
+                    ops = dihedral_ops(len(x), generator)
+                    x = apply_dihedral(x, ops)
+                    maps = apply_dihedral(maps, ops) if maps is not None else None
                 y = torch.from_numpy(y_train[idx])
                 optimiser.zero_grad()
                 with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-                    logits = model(x)
-                loss = nn.functional.cross_entropy(logits.float(), y)
+                    if maps is not None:
+                        scores = score_map(x)  # type: ignore[misc]
+                        logits = pool(scores)  # type: ignore[misc]
+                    else:
+                        logits = model(x)
+                tile_loss = nn.functional.cross_entropy(logits.float(), y)
+                loss = tile_loss
+                if maps is not None:
+                    loss = loss + config.map_weight * insect_map_loss(
+                        scores, maps, config.map_pos_weight, config.map_cells_per_tile
+                    )
                 loss.backward()
                 optimiser.step()
                 schedule.step()
-                total += float(loss.detach()) * len(idx)
+                # The tile loss alone, comparable with the validation loss.
+                total += float(tile_loss.detach()) * len(idx)
                 seen += len(idx)
                 bar.set_postfix(loss=f"{total / seen:.4f}")
             val_loss, val_probs = _evaluate(model, x_val, y_val, mean, std, 64)
@@ -315,13 +407,26 @@ def build_model_like(model: nn.Module) -> nn.Module:
     return clone
 
 
-def choose_threshold(probs: np.ndarray, labels: np.ndarray, max_fp_rate: float = 0.01) -> float:
-    """The lowest threshold in 0.50, 0.55, … 0.95 whose false-positive rate is ≤ ``max_fp_rate``."""
-    negatives = probs[np.asarray(labels) == 0]
-    for threshold in np.arange(0.5, 0.951, 0.05):
-        if negatives.size == 0 or np.mean(negatives >= threshold) <= max_fp_rate:
-            return round(float(threshold), 2)
-    return 0.95
+#: The decision thresholds ``choose_threshold`` considers.
+THRESHOLDS = tuple(round(0.05 * k, 2) for k in range(2, 20))
+
+
+def choose_threshold(
+    probs: np.ndarray | list[np.ndarray], labels: np.ndarray, max_fp_rate: float = 0.01
+) -> float:
+    """The threshold of ``THRESHOLDS`` (0.10 … 0.95) with the best mean accuracy over the
+    probability sets ``probs`` (e.g. raw and JPEG-round-tripped validation tiles) among
+    those whose false-positive rate is at most ``max_fp_rate`` on every set (else 0.95);
+    ties go to the higher threshold."""
+    sets = [probs] if isinstance(probs, np.ndarray) else list(probs)
+    y = np.asarray(labels) == 1
+    best, best_accuracy = 0.95, -1.0
+    for threshold in THRESHOLDS:
+        fp = [float(np.mean(p[~y] >= threshold)) if (~y).any() else 0.0 for p in sets]
+        accuracy = float(np.mean([np.mean((p >= threshold) == y) for p in sets]))
+        if max(fp) <= max_fp_rate and accuracy >= best_accuracy:
+            best, best_accuracy = threshold, accuracy
+    return best
 
 
 def save_result(
@@ -337,9 +442,18 @@ def save_result(
     validation = result.metrics()
     validation["fp16_storage_effect"] = effect
     validation["history"] = [asdict(h) for h in result.history]
-    threshold = choose_threshold(result.val_probs, result.val_labels)
+    # The survey camera stores JPEGs: the threshold must hold on them too (a threshold
+    # chosen on raw tiles alone gave the thesis CNN 5.9 % false positives on JPEG tiles).
+    meta = WeightsMetadata("", INPUT_PX, result.mean_rgb, result.std_rgb, "float32", "")
+    quality = (JPEG_QUALITY, JPEG_QUALITY)
+    jpeg = jpeg_round_trip(x_val, 1.0, np.random.default_rng(0), quality, full_chroma=True)
+    jpeg_probs = Classifier(result.model, meta, "<jpeg>").predict_tiles(jpeg)
+    threshold = choose_threshold([result.val_probs, jpeg_probs], result.val_labels)
     validation["at_decision_threshold"] = confusion_metrics(
         confusion_matrix(result.val_labels, result.val_probs >= threshold)
+    )
+    validation["jpeg_at_decision_threshold"] = confusion_metrics(
+        confusion_matrix(result.val_labels, jpeg_probs >= threshold)
     )
     training = {"config": asdict(config), "data": data, "torch_version": torch.__version__}
     return save_weights(

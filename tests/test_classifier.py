@@ -37,11 +37,11 @@ def test_shipped_weights_are_small_and_described(weights):
     assert meta["architecture"] == weights.stem and meta["input_px"] == 128
     assert meta["training"]["data"]["seed"] == 1
     assert meta["validation"]["accuracy"] > 0.7
-    # The threshold grid stops at 0.95: the lowest point keeping validation false positives
-    # at or under 1 %, else 0.95 (thesis_cnn: 1.05 % on validation, 0.10 % on 2 000
-    # held-out tiles, docs/detection.md).
+    # The threshold keeps validation false positives at or under 1 % on the raw tiles and
+    # on the camera's JPEGs, else it is the grid's top, 0.95 (training.choose_threshold).
     at = meta["validation"]["at_decision_threshold"]
-    assert at["fp_rate"] <= 0.01 or (meta["decision_threshold"] == 0.95 and at["fp_rate"] < 0.02)
+    jpeg = meta["validation"]["jpeg_at_decision_threshold"]
+    assert max(at["fp_rate"], jpeg["fp_rate"]) <= 0.01 or meta["decision_threshold"] == 0.95
     # fp16 storage was accepted only because it flipped no validation decision.
     if meta["storage_dtype"] == "float16":
         assert meta["validation"]["fp16_storage_effect"]["flipped_fraction"] == 0.0

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from mission.classifier import Classifier
+from mission.classifier import Classifier, tiles_to_tensor
 from mission.cnn import (
     FEATURE_CHUNK,
     INPUT_PX,
@@ -19,10 +19,14 @@ from mission.cnn import (
 )
 from mission.training import (
     TrainConfig,
+    apply_dihedral,
     augment_tiles,
+    choose_threshold,
     confusion_matrix,
     confusion_metrics,
     dihedral,
+    dihedral_ops,
+    insect_map_loss,
     plot_confusion,
     plot_loss_curve,
     save_result,
@@ -33,14 +37,23 @@ from mission.training import (
 
 def toy_tiles(count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Sand-coloured noise; positives carry a few dark elongated 'insects'."""
+    images, labels, _ = toy_tiles_and_maps(count, seed)
+    return images, labels
+
+
+def toy_tiles_and_maps(count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``toy_tiles`` with insect maps (1 at each insect's centre cell, -1 around it)."""
     rng = np.random.default_rng(seed)
     images = rng.normal((200, 170, 120), 8, (count, INPUT_PX, INPUT_PX, 3))
     labels = np.arange(count) % 2
+    maps = np.zeros((count, INPUT_PX // 4, INPUT_PX // 4), dtype=np.int8)
     for k in np.flatnonzero(labels):
         for _ in range(40):
             v, u = rng.integers(4, INPUT_PX - 12, 2)
             images[k, v : v + 3, u : u + 9] = (90, 40, 50)
-    return np.clip(images, 0, 255).astype(np.uint8), labels
+            maps[k, v // 4 : (v + 3) // 4 + 1, u // 4 : (u + 9) // 4 + 1] = -1
+            maps[k, (v + 1) // 4, (u + 4) // 4] = 1
+    return np.clip(images, 0, 255).astype(np.uint8), labels, maps
 
 
 def test_layers_are_the_thesis_ones():
@@ -181,3 +194,54 @@ def test_augmentation_is_seeded_and_keeps_the_tiles():
         TrainConfig(precision="float8")
     with pytest.raises(CnnError, match="jpeg_fraction"):
         TrainConfig(jpeg_fraction=1.5)
+
+
+def test_training_on_insect_maps_is_deterministic_and_learns_where():
+    images, labels, maps = toy_tiles_and_maps(48)
+    config = TrainConfig(architecture="locust_fcn", epochs=3, batch_size=8)
+    a = train(images, labels, config, progress=False, insect_maps=maps)
+    b = train(images, labels, config, progress=False, insect_maps=maps)
+    for (name, ta), tb in zip(a.model.state_dict().items(), b.model.state_dict().values(),
+                              strict=True):  # fmt: skip
+        assert torch.equal(ta, tb), name
+    plain = train(images, labels, config, progress=False)
+    assert not torch.equal(plain.model.score.weight, a.model.score.weight)
+    # The score map is higher on the insects' cells than on empty ground.
+    with torch.no_grad():
+        x = tiles_to_tensor(images[labels == 1][:4], a.mean_rgb, a.std_rgb)
+        s = a.model.score_map(x)[:, 0].numpy()
+    m = maps[labels == 1][:4]
+    assert np.median(s[m == 1]) > np.percentile(s[m == 0], 90)
+    with pytest.raises(CnnError, match="insect maps"):
+        train(images, labels, config, progress=False, insect_maps=maps[:, :16])
+
+
+def test_insect_map_loss_counts_only_scored_cells():
+    maps = torch.tensor([[[[1, 0], [-1, 0]]]], dtype=torch.int8)
+    scores = torch.tensor([[[[0.0, 0.0], [50.0, 0.0]]]])
+    log2 = float(np.log(2.0))
+    # Three scored cells at logit 0 (the ignored one is wrong by 50): (4·ln2 + 2·ln2) / 3.
+    assert float(insect_map_loss(scores, maps, 4.0)) == pytest.approx(2 * log2)
+    assert float(insect_map_loss(scores, maps, 1.0)) == pytest.approx(log2)
+
+
+def test_insect_maps_turn_with_their_tiles():
+    x = torch.arange(2 * 1 * 8 * 8, dtype=torch.float32).view(2, 1, 8, 8)
+    ops = dihedral_ops(2, torch.Generator().manual_seed(4))
+    maps = x[:, :, ::4, ::4].clone()  # cell (i, j) holds pixel (4i, 4j): turns alike
+    turned, turned_maps = apply_dihedral(x, ops), apply_dihedral(maps, ops)
+    for k in range(2):
+        for value in maps[k].flatten():
+            i, j = (int(t) for t in torch.nonzero(turned[k, 0] == value)[0])
+            ci, cj = (int(t) for t in torch.nonzero(turned_maps[k, 0] == value)[0])
+            assert (i // 4, j // 4) == (ci, cj) or (i % 4, j % 4) != (0, 0)
+
+
+def test_threshold_keeps_false_positives_on_raw_and_jpeg_tiles():
+    labels = np.array([0] * 100 + [1] * 100)
+    raw = np.concatenate([np.full(100, 0.05), np.linspace(0.2, 1.0, 100)])
+    jpeg = raw.copy()
+    jpeg[:5] = 0.42  # JPEG block edges fool the network on five empty tiles
+    assert choose_threshold(raw, labels) == 0.2  # 0.10-0.20 tie at 100 %: the highest
+    assert choose_threshold([raw, jpeg], labels) == 0.45
+    assert choose_threshold([raw, np.ones(200)], labels) == 0.95  # nothing holds: the top

@@ -127,7 +127,7 @@ def test_tiles_follow_the_label_rule(tiles):
     assert np.all(tiles.tilt_rad <= math.radians(8.0) + 1e-12)
     kinds = set(tiles.negative_kind[~pos])
     assert "desert" in kinds and len(kinds - {"desert"}) >= 2  # hard negatives present
-    assert MIN_VISIBLE_LENGTH_PX >= 2.0
+    assert MIN_VISIBLE_LENGTH_PX >= 1.5  # a 3rd-instar hopper at 30 m; 1st instars never
 
 
 def test_tile_seeds_are_disjoint_and_reproducible(tiles):

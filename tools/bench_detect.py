@@ -87,10 +87,14 @@ def bench_tiles(classifier: Classifier, count: int) -> dict[str, Any]:
     }
     desert = ~y & (tiles.negative_kind == "desert")
     out["fp_rate_plain_desert"] = float(np.mean(pred[desert])) if desert.any() else None
-    # The same tiles as the survey camera stores them (JPEG quality 92).
-    jpeg = jpeg_round_trip(
-        tiles.images, 1.0, np.random.default_rng(0), (JPEG_QUALITY, JPEG_QUALITY)
-    )
+    # The same tiles as the survey camera stores them (JPEG quality 92, 4:4:4), and at
+    # 4:2:0 (OpenCV's default, which this figure used before 2026-12-13).
+    quality = (JPEG_QUALITY, JPEG_QUALITY)
+    jpeg = jpeg_round_trip(tiles.images, 1.0, np.random.default_rng(0), quality, full_chroma=True)
+    jpeg420 = jpeg_round_trip(tiles.images, 1.0, np.random.default_rng(0), quality)
+    pred_420 = classifier.predict_tiles(jpeg420) >= threshold
+    out["tile_accuracy_jpeg420"] = float(np.mean(pred_420 == y))
+    out["fp_rate_jpeg420"] = float(np.mean(pred_420[~y]))
     pred_jpeg = classifier.predict_tiles(jpeg) >= threshold
     out["tile_accuracy_jpeg"] = float(np.mean(pred_jpeg == y))
     out["fp_rate_jpeg"] = float(np.mean(pred_jpeg[~y]))
@@ -305,9 +309,10 @@ def main() -> None:
         f"{100 * tiles['tile_accuracy_gregarious']:.2f} %"
     )
     print(
-        f"  as JPEG {JPEG_QUALITY} (what the camera stores): accuracy "
+        f"  as JPEG {JPEG_QUALITY} 4:4:4 (what the camera stores): accuracy "
         f"{100 * tiles['tile_accuracy_jpeg']:.2f} %, "
-        f"false positives {100 * tiles['fp_rate_jpeg']:.2f} %"
+        f"false positives {100 * tiles['fp_rate_jpeg']:.2f} %; at 4:2:0: "
+        f"{100 * tiles['tile_accuracy_jpeg420']:.2f} %, {100 * tiles['fp_rate_jpeg420']:.2f} %"
     )
     print(f"  recall by kind: {json.dumps(tiles['recall_by_kind'])}")
     print(f"  false positives by negative: {json.dumps(tiles['fp_by_negative_kind'])}")
@@ -400,6 +405,8 @@ def main() -> None:
         "fp_rate": round(tiles["fp_rate"], 4),
         "tile_accuracy_jpeg": round(tiles["tile_accuracy_jpeg"], 4),
         "fp_rate_jpeg": round(tiles["fp_rate_jpeg"], 4),
+        "tile_accuracy_jpeg420": round(tiles["tile_accuracy_jpeg420"], 4),
+        "fp_rate_jpeg420": round(tiles["fp_rate_jpeg420"], 4),
         "fp_rate_plain_desert": tiles["fp_rate_plain_desert"],
         "fn_rate": round(tiles["fn_rate"], 4),
         "recall_by_kind": {k: v["recall"] for k, v in tiles["recall_by_kind"].items()},

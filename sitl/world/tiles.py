@@ -9,7 +9,7 @@ Label rule (what "tile accuracy" means):
   (3 per ~1.7 m² tile at 30 m) above FAO's "isolated" (< 1 /m²), i.e. the tile is on an
   infested patch (a band or a swarm, or a dense solitarious group); or at least
   ``POSITIVE_DENSE_MIN_INSECTS`` show wholly (of any visible length): a band of young
-  hoppers, 2 px specks each but a dozen or more to the tile;
+  hoppers, 1.5-3 px specks each but a dozen or more to the tile;
 - **negative (0)**: no part of any insect (body or shadow) reaches into the tile;
 - anything else (a few insects, insects cut by the edge, or a few smaller than
   ``POSITIVE_MIN_LENGTH_PX``: a lone camouflaged adult, scattered young hoppers) is
@@ -44,16 +44,17 @@ from sitl.world.world import World, generate_world
 
 #: Domain tag of the tile generator's seed sequences (frames of flights use other tags).
 TILE_DOMAIN = 0x711E5
-#: An insect shorter than this in the image does not count as showing (px).
-MIN_VISIBLE_LENGTH_PX = 2.0
+#: An insect shorter than this in the image does not count as showing (px): a black
+#: 3rd-instar hopper (20 mm) is 1.6-2.0 px at 30 m, a dark speck the blur keeps.
+MIN_VISIBLE_LENGTH_PX = 1.5
 #: A positive tile shows at least this many whole insects ...
 POSITIVE_MIN_INSECTS = 3
 #: ... each at least this long in the image (px): a 4th-instar hopper (33 mm) or an adult
 #: (60-90 mm) at 20-40 m; a 3rd instar (20 mm) is ~2 px at 30 m and does not count ...
 POSITIVE_MIN_LENGTH_PX = 3.0
 #: ... or at least this many whole insects that show (``MIN_VISIBLE_LENGTH_PX``): a band
-#: of 3rd-instar hoppers, 2 px specks at 30 m but a dozen or more to a tile (20 /m² and
-#: up over its ~1.7 m²), which no solitarious patch (at most 5 /m²) reaches.
+#: of 3rd-instar hoppers, 1.5-3 px specks at 20-40 m but a dozen or more to a tile (20 /m²
+#: and up over its ~1.7 m²), which no solitarious patch (at most 5 /m²) reaches.
 POSITIVE_DENSE_MIN_INSECTS = 12
 #: Side of the square world each batch of tiles is drawn from (m).
 TILE_WORLD_SIDE_M = 90.0
