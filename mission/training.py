@@ -37,6 +37,8 @@ from mission.cnn import INPUT_PX, CnnError, build_model
 #: Quality of the survey camera's JPEGs, which keep full chroma (4:4:4): as
 #: sitl.world.capture's, not imported (training on other data needs no simulator).
 JPEG_QUALITY = 92
+#: Side (px) of a score-map cell of the networks that have one (two 2×2 pools).
+MAP_CELL_PX = 4
 
 
 @dataclass(frozen=True)
@@ -272,10 +274,6 @@ def insect_map_loss(
         score_map.float(), target, weight=weight, reduction="sum"
     )
     return loss / scored.sum().clamp(min=1.0)
-
-
-#: Side (px) of a score-map cell of the networks that have one (two 2×2 pools).
-MAP_CELL_PX = 4
 
 
 def train(
