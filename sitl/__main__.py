@@ -231,11 +231,14 @@ def _serve(
     _warm_up(Simulator(config))
     if camera is not None:
         camera.warm_up()
+    wakeup_request = None
     if args.speedup > 0:
-        from flightstack.scheduling import request_short_slice
+        from flightstack.scheduling import hold_wakeup_latency, request_short_slice
 
-        # Paced to the wall clock, like the companion: woken on time on a busy computer.
+        # Paced to the wall clock, like the companion: woken on time on a busy computer, and
+        # from an idle CPU (on a quiet VM, --speedup 10 ran 8 % slow without the request).
         request_short_slice()
+        wakeup_request, _ = hold_wakeup_latency()
     sim = Simulator(config, camera)
     system_id = 1 + args.instance
     try:
@@ -302,6 +305,8 @@ def _serve(
         server.close()
         for writer in writers:
             writer.close()
+        if wakeup_request is not None:
+            wakeup_request.close()
 
 
 def main(argv: list[str] | None = None) -> int:
