@@ -39,6 +39,8 @@ from mission.cnn import INPUT_PX, CnnError, build_model
 JPEG_QUALITY = 92
 #: Side (px) of a score-map cell of the networks that have one (two 2×2 pools).
 MAP_CELL_PX = 4
+#: OpenCV's JPEG options that keep full chroma (4:4:4) instead of subsampling it 4:2:0.
+FULL_CHROMA = (cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444)
 
 
 @dataclass(frozen=True)
@@ -169,10 +171,9 @@ def jpeg_round_trip(
     """A copy of ``images`` with ``fraction`` of them JPEG-encoded and decoded (seeded);
     chroma subsampled 4:2:0 (OpenCV's default), or kept whole (4:4:4) if ``full_chroma``."""
     out = images.copy()
-    extra = [cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444]
     for k in np.flatnonzero(rng.uniform(size=len(images)) < fraction):
         q = int(rng.integers(quality[0], quality[1] + 1))
-        params = [cv2.IMWRITE_JPEG_QUALITY, q] + (extra if full_chroma else [])
+        params = [cv2.IMWRITE_JPEG_QUALITY, q, *(FULL_CHROMA if full_chroma else ())]
         ok, buf = cv2.imencode(".jpg", images[k][:, :, ::-1], params)
         decoded = cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else None
         if decoded is not None:
@@ -202,7 +203,7 @@ def augment_tiles(tiles: np.ndarray, config: TrainConfig, rng: np.random.Generat
     for k in np.flatnonzero(jpeg):
         params = [cv2.IMWRITE_JPEG_QUALITY, int(quality[k])]
         if full_chroma[k]:
-            params += [cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444]
+            params += FULL_CHROMA
         ok, buf = cv2.imencode(".jpg", out[k][:, :, ::-1], params)
         decoded = cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else None
         if decoded is not None:

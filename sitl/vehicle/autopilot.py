@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol, TypeVar
 
 import numpy as np
 
@@ -125,24 +126,12 @@ class Autopilot:
         """Feed one plant step's sensor samples to the estimator."""
         self.ekf.update(readings)
         latest, seen = self.latest, self._last_seen
-        imu, gps, baro, mag = readings.imu, readings.gps, readings.baro, readings.mag
-        if imu is None:
-            imu = latest.imu
-        else:
-            seen["imu"] = imu.time_s
-        if gps is None:
-            gps = latest.gps
-        else:
-            seen["gps"] = gps.time_s
-        if baro is None:
-            baro = latest.baro
-        else:
-            seen["baro"] = baro.time_s
-        if mag is None:
-            mag = latest.mag
-        else:
-            seen["mag"] = mag.time_s
-        self.latest = SensorReadings(imu, gps, baro, mag)
+        self.latest = SensorReadings(
+            _newest("imu", readings.imu, latest.imu, seen),
+            _newest("gps", readings.gps, latest.gps, seen),
+            _newest("baro", readings.baro, latest.baro, seen),
+            _newest("mag", readings.mag, latest.mag, seen),
+        )
 
     @property
     def estimate(self) -> VehicleState:
@@ -402,3 +391,21 @@ class Autopilot:
 
     def statustext(self, text: str, severity: Severity = Severity.INFO) -> Event:
         return Event(self.time_s, severity, text)
+
+
+class _Stamped(Protocol):
+    @property
+    def time_s(self) -> float: ...
+
+
+_Sample = TypeVar("_Sample", bound=_Stamped)
+
+
+def _newest(
+    name: str, sample: _Sample | None, held: _Sample | None, seen: dict[str, float]
+) -> _Sample | None:
+    """``sample`` if there is one (its time noted in ``seen``), else the one ``held``."""
+    if sample is None:
+        return held
+    seen[name] = sample.time_s
+    return sample
