@@ -9,6 +9,7 @@ import sys
 from flightstack.airframe import AirframeError
 from flightstack.companion.errors import CompanionError
 from flightstack.controllers.catalog import CONTROLLERS
+from flightstack.option_types import number, seed
 from flightstack.scheduling import DEFAULT_REALTIME_PRIORITY
 
 
@@ -168,30 +169,18 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
-def _positive(text: str) -> float:
-    value = float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return value
-
-
-def _non_negative(text: str) -> float:
-    value = float(text)
-    if not value >= 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="flightstack", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
     demo = commands.add_parser("demo", help="fly the in-process demo and plot it")
     demo.add_argument("--out", default="demo_out", help="output folder (default: demo_out)")
     demo.add_argument("--airframe", default="iris", help="built-in airframe name or TOML file")
-    demo.add_argument("--wind", type=_non_negative, default=5.0, help="mean wind speed, m/s")
+    demo.add_argument("--wind", type=number(0), default=5.0, help="mean wind speed, m/s")
     demo.add_argument("--wind-from", type=float, default=270.0, help="wind direction (from), deg")
-    demo.add_argument("--seed", type=int, default=1, help="random seed (turbulence, gusts)")
-    demo.add_argument("--duration", type=_positive, default=40.0, help="simulated seconds")
+    demo.add_argument("--seed", type=seed, default=1, help="random seed (turbulence, gusts)")
+    demo.add_argument(
+        "--duration", type=number(0, strict_low=True), default=40.0, help="simulated seconds"
+    )
     demo.add_argument("--controller", default="asmc", choices=sorted(CONTROLLERS))
     demo.add_argument(
         "--estimator", default="ekf", choices=("ekf", "truth"), help="what the controller sees"
@@ -260,11 +249,13 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--out", metavar="DIR", help="figure folder (default: the log's)")
     report.add_argument(
         "--score-after",
-        type=_non_negative,
+        type=number(0),
         default=5.0,
         help="seconds of the pattern left out of the metrics (default 5)",
     )
-    report.add_argument("--rate", type=_positive, default=100.0, help="the flight's rate, Hz")
+    report.add_argument(
+        "--rate", type=number(0, strict_low=True), default=100.0, help="the flight's rate, Hz"
+    )
     report.add_argument("--json", action="store_true", help="end with one JSON line")
     report.set_defaults(run=_report)
 

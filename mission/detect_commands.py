@@ -13,6 +13,7 @@ import numpy as np
 
 from flightstack.camera import DEFAULT_CAMERA, Camera, CameraError
 from flightstack.geodetic import DEFAULT_HOME, Home
+from flightstack.option_types import seed
 from mission.classifier import DEFAULT_WEIGHTS, WEIGHTS_DIR, Classifier, load_image
 from mission.cnn import ARCHITECTURES, CnnError
 from mission.detection import (
@@ -35,7 +36,7 @@ TRAIN_RECIPES = {"thesis_cnn": (3000, 16, 1), "locust_fcn": (8000, 6, 1)}
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Add these subcommands to the ``mission`` parser."""
     p = subparsers.add_parser("train", help="train the locust CNN on rendered tiles")
-    p.add_argument("--seed", type=int, default=TRAIN_SEED, help="tile generator seed")
+    p.add_argument("--seed", type=seed, default=TRAIN_SEED, help="tile generator seed")
     p.add_argument("--count", type=int, help="tiles to render (3000 thesis_cnn, 8000 locust_fcn)")
     p.add_argument("--architecture", default="thesis_cnn", choices=sorted(ARCHITECTURES))
     p.add_argument("--epochs", type=int, help="16 thesis_cnn, 6 locust_fcn")
@@ -43,10 +44,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
                    "positive tile (default 1)")  # fmt: skip
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
-    p.add_argument("--torch-seed", type=int, default=0)
+    p.add_argument("--torch-seed", type=seed, default=0)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--out", type=Path, default=WEIGHTS_DIR, help="directory for weights")
     p.add_argument("--name", default=None, help="weights file stem (default: the architecture)")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace weights already at --out/NAME.pt"
+    )
     p.add_argument(
         "--plots", type=Path, default=None, help="directory for the PNGs (default: --out)"
     )
@@ -114,6 +118,13 @@ def _train(args: argparse.Namespace) -> int:
                              threads=args.threads, solitary_repeat=repeat)  # fmt: skip
         if args.count < 10:
             raise CnnError(f"--count must be at least 10, got {args.count}")
+        weights = args.out / f"{name}.pt"
+        if weights.exists() and not args.overwrite:
+            # Checked before the minutes of training: the default --out holds the shipped
+            # weights, which a quick experiment must not replace by accident.
+            raise CnnError(
+                f"{weights} exists; pass --overwrite to replace it, or --out DIR / --name STEM"
+            )
         try:
             from sitl.world import render_tiles
         except ImportError as exc:
@@ -134,7 +145,6 @@ def _train(args: argparse.Namespace) -> int:
                            file=sys.stderr))  # fmt: skip
         _, val_idx = split_indices(len(tiles.images), config.validation_fraction,
                                    config.split_seed)  # fmt: skip
-        weights = args.out / f"{name}.pt"
         data = {"generator": "sitl.world.render_tiles", "seed": args.seed,
                 "count": args.count, "tile_px": 128,
                 "positive_fraction": float(np.mean(tiles.labels))}  # fmt: skip

@@ -23,6 +23,7 @@ import numpy as np
 from flightstack.airframe import AirframeError, builtin_airframes, load_airframe
 from flightstack.camera import DEFAULT_CAMERA, CameraError, camera_by_name
 from flightstack.geodetic import DEFAULT_HOME, Home, geodetic_to_ned
+from flightstack.option_types import number, seed
 from flightstack.scheduling import (
     VEHICLE_REALTIME_PRIORITY,
     hold_wakeup_latency,
@@ -79,11 +80,11 @@ def _speedup(text: str) -> float:
     return value
 
 
-def _non_negative(text: str) -> float:
-    value = float(text)
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
-    return value
+def _camera(text: str) -> str:
+    try:
+        return camera_by_name(text).name
+    except CameraError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _instance(text: str) -> int:
@@ -113,16 +114,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--airframe", default="iris", help=f"{', '.join(builtin_airframes())} or a TOML file"
     )
     parser.add_argument("--home", type=_home, default=DEFAULT_HOME, help="LAT,LON,ALT (AMSL)")
-    parser.add_argument("--wind-mps", type=_non_negative, default=0.0, help="mean wind speed")
+    parser.add_argument("--wind-mps", type=number(0), default=0.0, help="mean wind speed")
     parser.add_argument("--wind-dir-deg", type=float, default=0.0, help="wind from, degrees")
     parser.add_argument(
         "--turbulence", choices=("none", "light", "moderate", "severe"), default="none"
     )
     parser.add_argument("--gnss", choices=("rtk", "standard"), default="rtk")
-    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--seed", type=seed, default=1)
     parser.add_argument("--instance", type=_instance, default=0, help="PX4 SITL instance i")
     parser.add_argument("--attitude", choices=("asmc", "pid"), default="asmc", help="inner loop")
-    parser.add_argument("--duration", type=_non_negative, default=0.0, help="stop after S sim s")
+    parser.add_argument("--duration", type=number(0), default=0.0, help="stop after S sim s")
     parser.add_argument(
         "--realtime-priority",
         type=_priority,
@@ -140,7 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--world",
-        type=int,
+        type=seed,
         metavar="SEED",
         help="a desert survey world with locust patches, generated from SEED; the downward "
         "camera then renders it when the mission triggers (writes frames and ground truth)",
@@ -151,7 +152,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="the world's extent: a GeoJSON/KML polygon or a .plan with a survey polygon "
         "(default: the plan's extent plus 40 m, or 200 m around home)",
     )
-    parser.add_argument("--camera", default=DEFAULT_CAMERA.name, help="camera preset name")
+    parser.add_argument(
+        "--camera", type=_camera, default=DEFAULT_CAMERA.name, help="camera preset name"
+    )
     parser.add_argument(
         "--frames",
         metavar="DIR",

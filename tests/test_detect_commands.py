@@ -62,6 +62,17 @@ def test_train_writes_weights_plots_and_metadata(capsys, tmp_path):
         assert (tmp_path / name).stat().st_size > 0
     code, _, err = run(capsys, "train", "--count", "3", "--out", str(tmp_path))
     assert code == 1 and "--count" in err
+    # Weights already there are kept unless --overwrite says otherwise, and the refusal
+    # comes before any training.
+    before = (tmp_path / "thesis_cnn.pt").read_bytes()
+    code, _, err = run(capsys, "train", "--count", "24", "--epochs", "1", "--seed", "79",
+                       "--out", str(tmp_path), "--no-progress")  # fmt: skip
+    assert code == 1 and "--overwrite" in err and "rendering" not in err
+    assert (tmp_path / "thesis_cnn.pt").read_bytes() == before
+    code, _, err = run(capsys, "train", "--count", "24", "--epochs", "1", "--seed", "79",
+                       "--out", str(tmp_path), "--no-progress", "--overwrite")  # fmt: skip
+    assert code == 0, err
+    assert (tmp_path / "thesis_cnn.pt").read_bytes() != before
 
 
 def test_train_builds_the_architecture_asked_for(capsys, tmp_path):

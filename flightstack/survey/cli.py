@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from flightstack.controllers.catalog import CONTROLLERS
+from flightstack.option_types import integer, number, seed
 from flightstack.survey.scenario import (
     DEFAULT_WORLD_SEED,
     TURBULENCE,
@@ -19,21 +19,6 @@ from flightstack.survey.scenario import (
     ScenarioError,
     with_camera,
 )
-
-
-def _number(low: float, high: float = math.inf, strict_low: bool = False) -> Any:
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-        bad_low = value <= low if strict_low else value < low
-        if not math.isfinite(value) or bad_low or value > high:
-            side = ">" if strict_low else ">="
-            raise argparse.ArgumentTypeError(f"must be {side} {low:g} and <= {high:g}: {text}")
-        return value
-
-    return parse
 
 
 def add_parser(commands: Any) -> None:
@@ -50,19 +35,19 @@ def add_parser(commands: Any) -> None:
     )
     p.add_argument(
         "--world-seed",
-        type=int,
+        type=seed,
         default=DEFAULT_WORLD_SEED,
         metavar="N",
         help=f"seed of the simulated world's locusts (default {DEFAULT_WORLD_SEED})",
     )
-    p.add_argument("--wind-mps", type=_number(0, 20), default=5.0, help="mean wind, m/s (5)")
+    p.add_argument("--wind-mps", type=number(0, 20), default=5.0, help="mean wind, m/s (5)")
     p.add_argument("--wind-dir-deg", type=float, default=270.0, help="wind from, deg (270)")
     p.add_argument("--turbulence", choices=TURBULENCE, default="light")
     p.add_argument("--controller", choices=sorted(CONTROLLERS), default="asmc")
     p.add_argument("--airframe", default="iris", help="built-in airframe or TOML file")
     p.add_argument(
         "--speedup",
-        type=_number(0, 50, strict_low=True),
+        type=number(0, 50, strict_low=True),
         default=4.0,
         help="vehicle time / wall time (default 4)",
     )
@@ -75,7 +60,7 @@ def add_parser(commands: Any) -> None:
     )
     p.add_argument(
         "--connect-timeout",
-        type=_number(1, 600),
+        type=number(1, 600),
         default=30.0,
         metavar="S",
         help="seconds to wait for the first heartbeat of the --connect vehicle (30); one the "
@@ -88,20 +73,22 @@ def add_parser(commands: Any) -> None:
         metavar="DIR",
         help="report folder (default survey_out)",
     )
-    p.add_argument("--alt", type=_number(10, 120), default=30.0, help="survey altitude AGL, m")
-    p.add_argument("--speed", type=_number(0.5, 12), default=5.0, help="survey speed, m/s")
-    p.add_argument("--front-overlap", type=_number(0, 85), default=50.0, help="percent (50)")
-    p.add_argument("--side-overlap", type=_number(0, 85), default=30.0, help="percent (30)")
+    p.add_argument("--alt", type=number(10, 120), default=30.0, help="survey altitude AGL, m")
+    p.add_argument("--speed", type=number(0.5, 12), default=5.0, help="survey speed, m/s")
+    p.add_argument("--front-overlap", type=number(0, 85), default=50.0, help="percent (50)")
+    p.add_argument("--side-overlap", type=number(0, 85), default=30.0, help="percent (30)")
     p.add_argument("--camera", default=None, help="camera preset (default: the SITL's 2K)")
     p.add_argument("--weights", type=Path, default=None, help="CNN weights (.pt) to detect with")
-    p.add_argument("--seed", type=int, default=1, help="vehicle noise and turbulence seed")
+    p.add_argument("--seed", type=seed, default=1, help="vehicle noise and turbulence seed")
     p.add_argument(
         "--inspect-alt",
-        type=_number(10, 120),
+        type=number(10, 120),
         default=20.0,
         help="inspection pass altitude AGL, m (20)",
     )
-    p.add_argument("--max-inspections", type=int, default=3, help="inspection passes at most")
+    p.add_argument(
+        "--max-inspections", type=integer(0), default=3, help="inspection passes at most"
+    )
     p.add_argument("--no-inspect", action="store_true", help="never insert inspection passes")
     p.add_argument("--json", action="store_true", help="end with one JSON line of figures")
     p.set_defaults(run=run)
@@ -111,7 +98,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     inspection = InspectionSettings(
         enabled=not args.no_inspect,
         alt_m=args.inspect_alt,
-        max_inspections=max(0, args.max_inspections),
+        max_inspections=args.max_inspections,
     )
     scenario = Scenario(
         area_file=args.area,
