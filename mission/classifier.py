@@ -24,13 +24,8 @@ import torch
 from torch import nn
 
 from mission.cnn import ARCHITECTURES, INPUT_PX, CnnError, ImageError, WeightsError, build_model
+from mission.weights_catalog import DEFAULT_WEIGHTS
 
-WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
-#: The thesis CNN's shipped weights (§5.5.3), benchmarked side by side with the default.
-THESIS_WEIGHTS = WEIGHTS_DIR / "thesis_cnn.pt"
-#: The weights loaded when no path is given: the fully convolutional network, which found
-#: the bands and swarms of JPEG survey frames the thesis CNN missed (docs/detection.md).
-DEFAULT_WEIGHTS = WEIGHTS_DIR / "locust_fcn.pt"
 #: Tiles per forward pass. The networks run their convolutions on ``FEATURE_CHUNK`` tiles
 #: at a time (conv1's output in cache) and the thesis CNN's dense layer on the whole batch
 #: (its 16 MB of weights read once per batch): 32 measured 1.5× the throughput of 8 on

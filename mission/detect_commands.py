@@ -1,4 +1,8 @@
-"""Locust-detection subcommands (``mission train``, ``classify``, ``detect``)."""
+"""Locust-detection subcommands (``mission train``, ``classify``, ``detect``).
+
+torch and the detector are imported by the handlers, not here: every ``mission`` command
+builds this parser, and ``mission upload`` need not wait the seconds torch takes to load.
+"""
 
 from __future__ import annotations
 
@@ -14,16 +18,7 @@ import numpy as np
 from flightstack.camera import DEFAULT_CAMERA, Camera, CameraError
 from flightstack.geodetic import DEFAULT_HOME, Home
 from flightstack.option_types import seed
-from mission.classifier import DEFAULT_WEIGHTS, WEIGHTS_DIR, Classifier, load_image
-from mission.cnn import ARCHITECTURES, CnnError
-from mission.detection import (
-    DEFAULT_LINK_M,
-    DetectionError,
-    FrameDetector,
-    OnlineDetector,
-    split_detections,
-)
-from mission.detections_io import DetectionLog, write_products
+from mission.weights_catalog import ARCHITECTURE_NAMES, DEFAULT_WEIGHTS, WEIGHTS_DIR
 
 #: Training data defaults of the shipped weights (seeds disjoint from the benchmark's).
 TRAIN_SEED = 1
@@ -38,7 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p = subparsers.add_parser("train", help="train the locust CNN on rendered tiles")
     p.add_argument("--seed", type=seed, default=TRAIN_SEED, help="tile generator seed")
     p.add_argument("--count", type=int, help="tiles to render (3000 thesis_cnn, 8000 locust_fcn)")
-    p.add_argument("--architecture", default="thesis_cnn", choices=sorted(ARCHITECTURES))
+    p.add_argument("--architecture", default="thesis_cnn", choices=sorted(ARCHITECTURE_NAMES))
     p.add_argument("--epochs", type=int, help="16 thesis_cnn, 6 locust_fcn")
     p.add_argument("--solitary-repeat", type=int, help="draws per epoch of a solitarious "
                    "positive tile (default 1)")  # fmt: skip
@@ -75,7 +70,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         default=None,
         help="locust probability of a detection (default: the weights' own)",
     )
-    p.add_argument("--link-m", type=float, default=DEFAULT_LINK_M)
+    p.add_argument(
+        "--link-m", type=float, default=None, help="patch linking distance, m (the detector's)"
+    )
     p.add_argument("--threads", type=int, default=2)
     p.add_argument(
         "--truth", type=Path, default=None, help="ground-truth GeoJSON to draw on the map"
@@ -97,6 +94,7 @@ def _set_threads(threads: int) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
+    from mission.cnn import CnnError
     from mission.training import (
         TrainConfig,
         plot_confusion,
@@ -178,6 +176,9 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _classify(args: argparse.Namespace) -> int:
+    from mission.classifier import Classifier, load_image
+    from mission.cnn import CnnError
+
     _set_threads(args.threads)
     try:
         classifier = Classifier.load(args.weights)
@@ -200,6 +201,8 @@ def _classify(args: argparse.Namespace) -> int:
 
 
 def _camera_from_record(record: Any) -> Camera:
+    from mission.detection import DetectionError
+
     model = getattr(record, "camera_model", None)
     if callable(model):
         try:
@@ -212,6 +215,17 @@ def _camera_from_record(record: Any) -> Camera:
 
 
 def _detect(args: argparse.Namespace) -> int:
+    from mission.classifier import Classifier
+    from mission.cnn import CnnError
+    from mission.detection import (
+        DEFAULT_LINK_M,
+        DetectionError,
+        FrameDetector,
+        OnlineDetector,
+        split_detections,
+    )
+    from mission.detections_io import DetectionLog, write_products
+
     _set_threads(args.threads)
     frames_dir: Path = args.frames_dir
     out_dir: Path = args.out or frames_dir / "detections"
@@ -243,7 +257,9 @@ def _detect(args: argparse.Namespace) -> int:
             if online.failures and online.failures[-1][0] == record.image_index:
                 print(f"mission detect: frame {record.image_index} failed: "
                       f"{online.failures[-1][2]}", file=sys.stderr)  # fmt: skip
-    patches, points = split_detections(online.detections, args.link_m)
+    patches, points = split_detections(
+        online.detections, DEFAULT_LINK_M if args.link_m is None else args.link_m
+    )
     try:
         paths = write_products(out_dir, online.results, patches, home, truth, not args.no_map)
     except OSError as exc:
@@ -276,6 +292,8 @@ def _detect(args: argparse.Namespace) -> int:
 
 
 def _home_of(records: list[Any]) -> Home:
+    from mission.detection import DetectionError
+
     home = getattr(records[0], "home", None) if records else None
     if isinstance(home, dict):
         try:
@@ -286,6 +304,8 @@ def _home_of(records: list[Any]) -> Home:
 
 
 def _truth_polygons(path: Path, home: Home) -> list[np.ndarray]:
+    from mission.detection import DetectionError
+
     try:
         from sitl.world import read_ground_truth
     except ImportError as exc:

@@ -8,14 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-from mission.classifier import (
-    DEFAULT_WEIGHTS,
-    THESIS_WEIGHTS,
-    Classifier,
-    load_image,
-    resize_to_input,
-)
-from mission.cnn import CnnError, ImageError, ThesisCNN, WeightsError
+from mission.classifier import Classifier, load_image, resize_to_input
+from mission.cnn import ARCHITECTURES, CnnError, ImageError, ThesisCNN, WeightsError
+from mission.weights_catalog import ARCHITECTURE_NAMES, DEFAULT_WEIGHTS, THESIS_WEIGHTS
 from sitl.world import render_tiles
 
 
@@ -171,3 +166,8 @@ def test_weights_of_another_shape_are_refused(tmp_path):
     (tmp_path / "w.json").write_text(json.dumps(meta))
     with pytest.raises(WeightsError, match="input_px 224"):
         Classifier.load(pt)
+
+
+def test_the_torch_free_catalogue_names_the_networks_cnn_builds():
+    assert sorted(ARCHITECTURE_NAMES) == sorted(ARCHITECTURES)
+    assert DEFAULT_WEIGHTS.exists() and THESIS_WEIGHTS.exists()

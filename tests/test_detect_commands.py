@@ -1,6 +1,8 @@
 """`mission train`, `mission classify`, `mission detect`: outputs, JSON lines, bad input."""
 
 import json
+import subprocess
+import sys
 
 import cv2
 import numpy as np
@@ -29,6 +31,12 @@ def tile_files(tmp_path_factory):
         cv2.imwrite(str(path), img[:, :, ::-1])
         paths.append(path)
     return paths
+
+
+def test_the_mission_command_line_loads_without_torch():
+    # Every `mission` command builds the whole parser; torch loads only for a job that needs it.
+    code = "import sys, mission.__main__; sys.exit('torch' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code], timeout=120).returncode == 0
 
 
 def test_classify_json_lines(capsys, tile_files):

@@ -1,0 +1,18 @@
+"""The shipped weights files and the architectures a weights file may name.
+
+Free of torch, so that the command line can name them without loading it
+(``mission.cnn.ARCHITECTURES`` builds the networks; a test keeps the two in step).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
+#: The thesis CNN's shipped weights (§5.5.3), benchmarked side by side with the default.
+THESIS_WEIGHTS = WEIGHTS_DIR / "thesis_cnn.pt"
+#: The weights loaded when no path is given: the fully convolutional network, which found
+#: the bands and swarms of JPEG survey frames the thesis CNN missed (docs/detection.md).
+DEFAULT_WEIGHTS = WEIGHTS_DIR / "locust_fcn.pt"
+#: Names of the networks ``mission.cnn`` builds.
+ARCHITECTURE_NAMES = ("thesis_cnn", "locust_fcn")
