@@ -67,6 +67,13 @@ class SurveyError(ValueError):
     """Survey settings or an area that cannot be planned; the message names the problem."""
 
 
+#: The longest survey planned, in km of transects (area / spacing). 2 000 km is about
+#: 400 000 photos and 400 multicopter batteries, planned in ~5 s and 0.5 GB; larger areas
+#: (most often a polygon with swapped or wrong-unit coordinates) would take minutes and
+#: gigabytes, so they are refused, with their size, before any planning.
+MAX_TRANSECTS_KM = 2000.0
+
+
 class Entry(IntEnum):
     """QGC's ``SurveyComplexItem::EntryLocation``: the corner the survey starts from.
 
@@ -581,6 +588,13 @@ def plan_path(
     calc = camera_calc(settings)
     if calc.spacing_m <= 0.0 or calc.trigger_m <= 0.0:
         raise SurveyError("the overlaps leave no transect spacing or trigger distance")
+    transects_km = area_ne.area / calc.spacing_m / 1000.0
+    if transects_km > MAX_TRANSECTS_KM:
+        raise SurveyError(
+            f"the area ({area_ne.area / 1e6:,.1f} km²) needs about {transects_km:,.0f} km of "
+            f"transects {calc.spacing_m:.1f} m apart, more than the {MAX_TRANSECTS_KM:,.0f} km "
+            "one plan takes: split it, or check the polygon's coordinates (lon, lat degrees)"
+        )
     prep = _prepare(area_ne, settings.nofly_margin_m)
     start = None if start_ne is None else np.asarray(start_ne, dtype=float)
 

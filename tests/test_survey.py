@@ -15,6 +15,7 @@ from mission.area import load_area
 from mission.coverage import coverage_pct, photos
 from mission.survey import (
     MAX_OVERLAP_PCT,
+    MAX_TRANSECTS_KM,
     MIN_SAFE_ALT_M,
     Entry,
     SurveyError,
@@ -171,6 +172,17 @@ def test_area_too_small_for_one_transect():
         plan_path(tiny, SurveySettings())
     with pytest.raises(SurveyError, match="empty"):
         plan_path(Polygon(), SurveySettings())
+
+
+def test_an_area_too_large_to_plan_is_refused_at_once():
+    # 0.5° a side near the equator: 3 000 km², 437 000 km of transects (a polygon in the
+    # wrong units, say); refused before planning, where it would take gigabytes.
+    spacing_m = camera_calc(SurveySettings()).spacing_m
+    side_m = math.sqrt(MAX_TRANSECTS_KM * 1000 * spacing_m) * 1.01
+    with pytest.raises(SurveyError, match=r"km of transects .* split it"):
+        plan_path(Polygon([(0, 0), (side_m, 0), (side_m, side_m), (0, side_m)]), SurveySettings())
+    with pytest.raises(SurveyError, match=r"the area \(3,025\.0 km²\)"):
+        plan_path(Polygon([(0, 0), (55e3, 0), (55e3, 55e3), (0, 55e3)]), SurveySettings())
 
 
 def test_zero_turnaround_has_no_extension():
