@@ -67,6 +67,11 @@ def test_the_fly_contract_options_exist():
         ("[timeouts]\ntelemetry_timeout_s = 2.0\n", "below COM_OF_LOSS_T"),
         ("[weather]\nwind = 3\n", "unknown table(s) weather"),
         ("[flight\n", "not valid TOML"),
+        ("[vehicle]\nsystem_id = 300\n", "system_id must be a MAVLink id 1-255, got 300"),
+        ("[vehicle]\ncomponent_id = 0\n", "component_id must be a MAVLink id 1-255, got 0"),
+        ("[vehicle]\nsystem_id = 2.5\n", "vehicle.system_id must be an integer, got 2.5"),
+        ("[health]\nmax_eph_m = nan\n", "health.max_eph_m must be a finite number >= 0"),
+        ("[health]\nmin_battery_pct = -5\n", "health.min_battery_pct must be a finite"),
     ],
 )
 def test_bad_configuration_files_name_file_key_and_value(tmp_path, text, message):

@@ -49,6 +49,23 @@ def test_bad_trajectory_parameters_are_named():
         build_job("loop", (0, 0, 0), 0.0, JobParams())
 
 
+@pytest.mark.parametrize(
+    ("params", "message"),
+    [
+        # A 1 ns period: beyond any vehicle (the defaults ask 0.30 and 0.49 m/s² at most).
+        ({"bowtie_period_s": 1e-9}, "bowtie parameters ask for a peak speed"),
+        ({"helix_period_s": 3.0}, r"helix parameters ask for a peak acceleration of 13.2 m/s²"),
+        ({"helix_radius_m": 30.0, "helix_period_s": 12.0}, "helix parameters ask for a peak speed"),
+        ({"takeoff_speed_mps": 5.0}, "takeoff parameters ask for a peak climb of 5 m/s"),
+        ({"waypoint_acc_mps2": 20.0}, "more than the vehicle's 9.81 m/s²"),
+    ],
+)
+def test_patterns_beyond_the_vehicle_are_refused(params, message):
+    with pytest.raises(ConfigError, match=message):
+        JobParams(**params)
+    JobParams()  # the thesis's own patterns fly
+
+
 def test_a_route_accepts_new_waypoints_while_flying_after_the_current_leg():
     route = WaypointRoute((0.0, 0.0, -5.0), [Waypoint((10.0, 0.0, -5.0))], 0.0, 3.0, 2.0)
     assert route(0.0).pos_ned_m == pytest.approx([0.0, 0.0, -5.0])

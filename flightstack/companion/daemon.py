@@ -105,6 +105,15 @@ def validate(config: FlightConfig) -> FlightConfig:
             f"realtime_priority must be 0 (off) or a SCHED_FIFO priority 1-99, "
             f"got {config.realtime_priority!r}"
         )
+    for name in ("system_id", "component_id"):
+        value = getattr(config, name)
+        # MAVLink ids are bytes, and 0 addresses everyone: a sender needs 1-255.
+        if not (isinstance(value, int) and 1 <= value <= 255):
+            raise ConfigError(f"{name} must be a MAVLink id 1-255, got {value!r}")
+    for limit in fields(HealthLimits):
+        value = getattr(config.health, limit.name)
+        if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+            raise ConfigError(f"health.{limit.name} must be a finite number >= 0, got {value!r}")
     if config.telemetry_timeout_s >= 1.0:
         raise ConfigError("telemetry_timeout_s must be below COM_OF_LOSS_T (1 s)")
     return config
@@ -153,6 +162,8 @@ def load_config(path: str | Path) -> FlightConfig:
             raise ConfigError(f"{file}: unknown key vehicle.{key}")
         like = getattr(base, key)
         typed = _typed(value, like, f"{file}: vehicle.{key}")
+        if isinstance(like, int) and typed != int(typed):
+            raise ConfigError(f"{file}: vehicle.{key} must be an integer, got {value!r}")
         values[key] = int(typed) if isinstance(like, int) else typed
     for table, keys in (("flight", FLIGHT_KEYS), ("timeouts", TIMEOUT_KEYS)):
         for key, value in _table(doc, table, file).items():

@@ -31,6 +31,13 @@ from flightstack.geodetic import Home, geodetic_to_ned
 from flightstack.reference import BowTie, Helix, Hover, MinimumJerkPath, Reference, Setpoint
 
 TRAJECTORIES = ("hover", "helix", "bowtie", "mission")
+#: What a pattern may ask of the vehicle: horizontal acceleration within a 45° tilt
+#: (PX4's MPC_TILTMAX_AIR default: g tan 45°), horizontal speed within MPC_XY_VEL_MAX
+#: (12 m/s) and vertical speed within MPC_Z_VEL_MAX_UP (3 m/s). Beyond them no controller
+#: here can follow the reference, so such parameters are refused before the flight.
+MAX_HORIZONTAL_ACC_MPS2 = 9.81
+MAX_HORIZONTAL_SPEED_MPS = 12.0
+MAX_VERTICAL_SPEED_MPS = 3.0
 
 
 @dataclass(frozen=True)
@@ -65,6 +72,33 @@ class JobParams:
                                   f"got {value!r}")  # fmt: skip
         if self.altitude_m > 120.0:
             raise ConfigError(f"altitude_m {self.altitude_m:g} is above the 120 m ceiling")
+        self._check_flyable()
+
+    def _check_flyable(self) -> None:
+        """Peak speeds and accelerations of the patterns (upper bounds, from the closed
+        forms of ``Helix`` and ``BowTie``) against the vehicle's limits."""
+        w_helix = 2 * math.pi / self.helix_period_s
+        w_bowtie = 2 * math.pi / self.bowtie_period_s
+        a, b = self.bowtie_half_length_m, self.bowtie_half_width_m / 2
+        demands = (
+            ("helix", "speed", self.helix_radius_m * w_helix, MAX_HORIZONTAL_SPEED_MPS),
+            ("helix", "acceleration", self.helix_radius_m * w_helix**2, MAX_HORIZONTAL_ACC_MPS2),
+            ("bowtie", "speed", math.hypot(a * w_bowtie, 2 * b * w_bowtie),
+             MAX_HORIZONTAL_SPEED_MPS),
+            ("bowtie", "acceleration", math.hypot(a, 4 * b) * w_bowtie**2,
+             MAX_HORIZONTAL_ACC_MPS2),
+            ("waypoint", "speed", self.waypoint_speed_mps, MAX_HORIZONTAL_SPEED_MPS),
+            ("waypoint", "acceleration", self.waypoint_acc_mps2, MAX_HORIZONTAL_ACC_MPS2),
+            ("helix", "climb", self.helix_climb_mps, MAX_VERTICAL_SPEED_MPS),
+            ("takeoff", "climb", self.takeoff_speed_mps, MAX_VERTICAL_SPEED_MPS),
+        )  # fmt: skip
+        for pattern, quantity, value, limit in demands:
+            if value > limit:
+                unit = "m/s²" if quantity == "acceleration" else "m/s"
+                raise ConfigError(
+                    f"the {pattern} parameters ask for a peak {quantity} of {value:.3g} {unit}, "
+                    f"more than the vehicle's {limit:g} {unit}"
+                )
 
     @classmethod
     def from_mapping(cls, values: dict[str, Any], where: str) -> JobParams:

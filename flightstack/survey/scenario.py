@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from flightstack.camera import DEFAULT_CAMERA, Camera, camera_by_name
-from flightstack.companion.jobs import Waypoint
+from flightstack.companion.jobs import MAX_VERTICAL_SPEED_MPS, Waypoint
 from flightstack.geodetic import DEFAULT_HOME, Home, geodetic_to_ned
 from mission.area import AreaError, SurveyArea, load_area, parse_geojson, points_to_lonlat
 from mission.survey import SurveyError, SurveyPlan, SurveySettings, camera_calc, plan_survey
@@ -119,8 +119,8 @@ class Scenario:
             raise ScenarioError(f"--turbulence must be one of {', '.join(TURBULENCE)}")
         if not 0 <= self.instance <= 99:
             raise ScenarioError(f"--instance {self.instance} must be 0-99 (PX4 SITL ports)")
-        if not 0.0 < self.takeoff_speed_mps <= 5.0:
-            raise ScenarioError("takeoff speed must be within (0, 5] m/s")
+        if not 0.0 < self.takeoff_speed_mps <= MAX_VERTICAL_SPEED_MPS:
+            raise ScenarioError(f"takeoff speed must be within (0, {MAX_VERTICAL_SPEED_MPS:g}] m/s")
 
     @property
     def vehicle_url(self) -> str:
