@@ -55,6 +55,24 @@ def test_the_csv_reads_back_what_was_written(tmp_path):
     assert columns["diag_k_pos_2"][0] == pytest.approx(6.0)
 
 
+def test_a_log_cut_short_reads_up_to_its_last_whole_row(tmp_path):
+    path = tmp_path / "flight.csv"
+    flight(path, with_truth=True)
+    whole = path.read_bytes()
+    path.write_bytes(whole[: len(whole) - 40])  # a crash mid-row
+    columns = read_flight_csv(path)
+    assert len(columns["time_s"]) == 299 and np.isfinite(columns["time_s"]).all()
+    assert math.isfinite(timing_metrics(columns, 100.0)["max_setpoint_gap_ms"])
+    lines = whole.split(b"\r\n")
+    lines[6] += b",1"  # line 7 (the header is line 1): one field too many
+    path.write_bytes(b"\r\n".join(lines))
+    with pytest.raises(ValueError, match="row 7 has"):
+        read_flight_csv(path)
+    path.write_bytes(b"\x00\xff\x12")
+    with pytest.raises(ValueError, match=r"flight\.csv: not a companion flight log"):
+        read_flight_csv(path)
+
+
 def test_metrics_use_the_shared_definitions_over_the_scored_pattern(tmp_path):
     columns = flight(tmp_path / "flight.csv", with_truth=True).columns()
     figures = tracking_metrics(columns, score_after_s=0.5)

@@ -19,6 +19,7 @@ a crash loses at most that (reference/reliability.md §5).
 from __future__ import annotations
 
 import csv
+import io
 import math
 import struct
 import time
@@ -176,19 +177,31 @@ def _csv_line(row: np.ndarray, phase: str) -> str:
 def read_flight_csv(path: str | Path) -> dict[str, np.ndarray]:
     """A control log as columns: floats (NaN where empty), ``phase`` as strings."""
     file = Path(path)
-    with file.open(newline="") as f:
-        reader = csv.reader(f)
-        try:
-            header = next(reader)
-        except StopIteration:
-            raise ValueError(f"{file}: empty flight log") from None
-        rows = list(reader)
+    try:
+        text = file.read_text()
+    except UnicodeDecodeError:
+        raise ValueError(f"{file}: not a companion flight log (not text)") from None
+    if text and not text.endswith("\n"):
+        # Rows are appended whole; a last line without its newline was cut short by a crash
+        # or a full disk, so its last number may be truncated: it is left out.
+        text = text[: text.rfind("\n") + 1]
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
+        header = next(reader)
+    except StopIteration:
+        raise ValueError(f"{file}: empty flight log") from None
+    rows = list(reader)
+    short = next((k for k, r in enumerate(rows) if len(r) != len(header)), None)
+    if short is not None:
+        raise ValueError(
+            f"{file}: row {short + 2} has {len(rows[short])} fields, the header {len(header)}"
+        )
     missing = [c for c in ("time_s", "phase", "ref_n", "est_n") if c not in header]
     if missing:
         raise ValueError(f"{file}: not a companion flight log (no {', '.join(missing)} column)")
     columns: dict[str, np.ndarray] = {}
     for i, name in enumerate(header):
-        raw = [r[i] if i < len(r) else "" for r in rows]
+        raw = [r[i] for r in rows]
         if name == "phase":
             columns[name] = np.array(raw, dtype=str)
         else:
