@@ -108,6 +108,9 @@ def fly_plan(
     def healthy() -> bool:
         return not arming_failures()
 
+    problem = autopilot.mission_problem()
+    if problem is not None:
+        return report(f"the mission cannot start: {problem}")
     runner.run(healthy, 60.0)
     if not healthy():
         return report(

@@ -186,7 +186,7 @@ def test_land_always_accepted_and_disarmed_mode_changes_allowed(params) -> None:
     assert cmd.request_mode(FlightMode.AUTO_LAND, 1.0, Health.none()) == CommandResult.ACCEPTED
     bad = Health(global_position_valid=False)
     assert cmd.request_mode(FlightMode.AUTO_RTL, 1.0, bad) == CommandResult.TEMPORARILY_REJECTED
-    assert cmd.request_mode(FlightMode.AUTO_MISSION, 1.0, OK, mission_valid=False) == 1
+    assert cmd.request_mode(FlightMode.AUTO_MISSION, 1.0, OK, "no valid mission") == 1
     assert cmd.handle_set_mode(129, 4, 3, 1.1, OK) == CommandResult.ACCEPTED
     assert cmd.mode is FlightMode.AUTO_LOITER
     assert cmd.handle_set_mode(1, 2, 0, 1.2, OK) == CommandResult.UNSUPPORTED  # ALTCTL

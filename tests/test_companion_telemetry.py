@@ -10,6 +10,7 @@ from pymavlink.dialects.v20 import common as M
 
 from flightstack.companion.telemetry import (
     ImuDecoder,
+    StatustextJoiner,
     VehicleStatus,
     gps_fix,
     home_of,
@@ -118,6 +119,18 @@ def test_status_reports_unhealthy_sensors_by_name_and_the_prearm_bit():
     assert not status.prearm_ok and status.battery_remaining_pct == 80
     status.update(wire(M.MAVLink_extended_sys_state_message(0, M.MAV_LANDED_STATE_IN_AIR)))
     assert not status.on_ground and status.landed_name == "in air"
-    status.update(wire(vehicle_telemetry.statustext(4, "Preflight Fail: GPS")))
+    status.update(wire(vehicle_telemetry.statustexts(4, "Preflight Fail: GPS")[0]))
     assert status.texts[-1] == (4, "Preflight Fail: GPS")
     assert math.isinf(VehicleStatus().gps_eph_m)
+
+
+@pytest.mark.parametrize("length", [12, 50, 51, 100, 149])
+def test_long_statustexts_go_in_chunks_and_come_back_whole(length):
+    text = "".join(chr(ord("a") + k % 26) for k in range(length))
+    chunks = vehicle_telemetry.statustexts(4, text, chunk_id=7)
+    assert len(chunks) == (1 if length <= 50 else length // 50 + 1)
+    assert {c.id for c in chunks} == ({0} if length <= 50 else {7})
+    assert [c.chunk_seq for c in chunks] == list(range(len(chunks)))
+    joiner = StatustextJoiner()
+    out = [joiner.add(wire(c)) for c in chunks]
+    assert out[:-1] == [None] * (len(chunks) - 1) and out[-1] == text

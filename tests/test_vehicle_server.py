@@ -158,7 +158,7 @@ def test_link_frames_are_byte_identical_to_pymavlink():
     rng = np.random.default_rng(5)
     boot_ms, values = int(rng.integers(0, 2**32)), rng.normal(size=6)
     extra = [
-        lambda: telemetry.statustext(6, "Takeoff detected"),
+        lambda: telemetry.statustexts(6, "Takeoff detected")[0],
         lambda: mavlink2.MAVLink_mission_item_reached_message(0),  # trailing zeros trimmed
         lambda: mavlink2.MAVLink_command_ack_message(400, 0, 0, 0, 255, 190),
         lambda: mavlink2.MAVLink_param_value_message(b"MPC_XY_P", 0.95, 9, 120, 7),
@@ -176,7 +176,7 @@ def test_link_frames_are_byte_identical_to_pymavlink():
             assert ours.get_msgbuf() == theirs.get_msgbuf() and ours._crc == theirs._crc
     link = Link("gcs", LoopbackTransport.pair()[0], 1)
     link.mav.seq = 255
-    link.send(telemetry.statustext(6, "x"))
+    link.send(telemetry.statustexts(6, "x")[0])
     assert link.mav.seq == 0 and link.stats.sent == 1
 
 
@@ -275,3 +275,37 @@ def test_the_imu_leaves_with_the_vehicle_time_of_the_true_state():
             assert sent["HIL_STATE_QUATERNION"] == sent["HIGHRES_IMU"]
             pairs += 1
     assert pairs >= 19
+
+
+def test_a_mission_planned_for_another_site_does_not_start(setup):
+    """PX4's MIS_DIST_1WP: the first waypoint 5.5 km away refuses AUTO.MISSION, says why in
+    a STATUSTEXT, and a PARAM_SET of MIS_DIST_1WP (here: off) takes effect at once."""
+    from dataclasses import replace
+
+    from flightstack.companion.telemetry import StatustextJoiner
+    from mission.plan import load_plan
+    from sitl.vehicle.commander import CommandResult
+
+    sim, server, gcs = setup
+    plan = Path(__file__).resolve().parents[1] / "mission" / "plans" / "demo.plan"
+    items = [
+        replace(item, x=item.x + 500_000) if item.x else item  # 0.05° north
+        for item in load_plan(plan).items
+    ]
+    ap = sim.autopilot
+    ap.mission.replace(items)
+    while ap.commander.arming_failures(ap.health(sim.time_s), sim.time_s):
+        run(sim, server, 0.5)
+    assert ap.command(400, (1.0,), sim.time_s) is CommandResult.ACCEPTED
+    assert ap.command(300, (0.0,), sim.time_s) is CommandResult.TEMPORARILY_REJECTED
+    run(sim, server, 0.2)
+    joiner = StatustextJoiner()  # the long text comes in 50-byte chunks, as from PX4
+    texts = [joiner.add(m) for m in gcs.messages() if m.get_type() == "STATUSTEXT"]
+    assert (
+        "Switching to Mission is currently not possible: First waypoint too far away: 5531m, "
+        "900 max" in texts
+    ), texts
+    gcs.mav.param_set_send(1, 1, b"MIS_DIST_1WP", 0.0, mavlink2.MAV_PARAM_TYPE_REAL32)
+    run(sim, server, 0.2)
+    assert ap.mission_problem() is None
+    assert ap.command(300, (0.0,), sim.time_s) is CommandResult.ACCEPTED

@@ -257,6 +257,7 @@ class Pilot:
         self.controller = build_controller(config.controller, self.airframe)
         self.status = VehicleStatus()
         self.vclock = VehicleClock()
+        self._texts_reported = 0
         self.imu = ImuDecoder()
         self.truth: tuple[float, VehicleState] | None = None
         self._truth_message: Message | None = None
@@ -347,7 +348,8 @@ class Pilot:
             self.truth_available = True
         elif kind == "HOME_POSITION" and self.loop is None and self.status.home is not None:
             self._make_loop()
-        elif kind == "STATUSTEXT":
+        elif kind == "STATUSTEXT" and self.status.texts_received > self._texts_reported:
+            self._texts_reported = self.status.texts_received
             severity, text = self.status.texts[-1]
             self.events("vehicle_text", {"severity": severity, "text": text})
 

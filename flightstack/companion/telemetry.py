@@ -122,6 +122,28 @@ def true_state(m: Any, home: Home) -> tuple[float, VehicleState]:
 
 
 @dataclass
+class StatustextJoiner:
+    """Whole texts from STATUSTEXT chunks (MAVLink: id 0 is a text of its own; chunks of one
+    id, chunk_seq from 0, end at the first that holds a NUL or is short of 50 bytes)."""
+
+    _pending: dict[int, list[bytes]] = field(default_factory=dict)
+
+    def add(self, m: Any) -> str | None:
+        raw = m.text.encode("utf-8") if isinstance(m.text, str) else bytes(m.text)
+        chunk_id = getattr(m, "id", 0)
+        if chunk_id == 0:
+            return raw.split(b"\x00", 1)[0].decode("utf-8", "replace")
+        chunks = self._pending.setdefault(chunk_id, [])
+        if getattr(m, "chunk_seq", 0) == 0:
+            chunks.clear()  # a new text under a reused id
+        chunks.append(raw)
+        if b"\x00" in raw or len(raw) < 50:
+            del self._pending[chunk_id]
+            return b"".join(chunks).split(b"\x00", 1)[0].decode("utf-8", "replace")
+        return None
+
+
+@dataclass
 class VehicleStatus:
     """What the vehicle says about itself, kept current from its messages."""
 
@@ -136,7 +158,9 @@ class VehicleStatus:
     gps_eph_m: float = math.inf
     gps_satellites: int = 0
     local_position_seen: bool = False
-    texts: list[tuple[int, str]] = field(default_factory=list)  # (severity, text)
+    texts: list[tuple[int, str]] = field(default_factory=list)  # (severity, text), last 50
+    texts_received: int = 0
+    _statustext: StatustextJoiner = field(default_factory=lambda: StatustextJoiner())
 
     def update(self, m: Any) -> None:
         kind = m.get_type()
@@ -158,9 +182,11 @@ class VehicleStatus:
         elif kind == "LOCAL_POSITION_NED":
             self.local_position_seen = True
         elif kind == "STATUSTEXT":
-            text = m.text if isinstance(m.text, str) else m.text.decode("utf-8", "replace")
-            self.texts.append((int(m.severity), text.rstrip("\x00")))
-            del self.texts[:-50]
+            text = self._statustext.add(m)
+            if text is not None:
+                self.texts.append((int(m.severity), text))
+                del self.texts[:-50]
+                self.texts_received += 1
 
     def unhealthy_sensors(self) -> list[str]:
         """Required sensors not both present and healthy (MAVSDK ``process_sys_status``)."""

@@ -438,8 +438,23 @@ def camera_image_captured(image: CapturedImage) -> MAVLink_message:
     )  # fmt: skip
 
 
-def statustext(severity: int, text: str) -> MAVLink_message:
-    return M.MAVLink_statustext_message(severity, text.encode("utf-8")[:50], 0, 0)
+STATUSTEXT_CHUNK_BYTES = 50
+
+
+def statustexts(severity: int, text: str, chunk_id: int = 1) -> list[MAVLink_message]:
+    """STATUSTEXT for ``text`` of any length: one message (id 0) when it fits, else 50-byte
+    chunks under ``chunk_id`` (1-65535) with chunk_seq 0, 1, ..., as PX4 splits long texts
+    and QGC and MAVSDK join them; the last chunk ends in a NUL (an empty chunk if the text
+    fills the one before, so that the receiver knows it has them all)."""
+    raw = text.encode("utf-8")
+    if len(raw) <= STATUSTEXT_CHUNK_BYTES:
+        return [M.MAVLink_statustext_message(severity, raw, 0, 0)]
+    n = STATUSTEXT_CHUNK_BYTES
+    pieces = [raw[k : k + n] for k in range(0, len(raw), n)]
+    if len(pieces[-1]) == n:
+        pieces.append(b"")
+    return [M.MAVLink_statustext_message(severity, piece, chunk_id, seq)
+            for seq, piece in enumerate(pieces)]  # fmt: skip
 
 
 # Telemetry streams by message name, and the PX4 SITL rates of its two links (Hz;

@@ -91,11 +91,8 @@ class Autopilot:
         )
         self.battery = Battery(self.params)
         self.camera = CaptureSchedule()
-        self.navigator = nav.Navigator(
-            nav.NavigatorConfig.from_params({k: float(v) for k, v in self.params.values().items()}),
-            home,
-            self.camera,
-        )
+        self.navigator = nav.Navigator(self._navigator_config(), home, self.camera)
+        self.params.add_listener(self._on_param_set)
         self.ekf = Ekf(home, field_ned_ga)
         self.mission = MissionStore()
         cascade: Cascade = build_controller(attitude_law, airframe)
@@ -163,6 +160,20 @@ class Autopilot:
             battery_warning=self.battery.state.warning,
         )
 
+    def _navigator_config(self) -> nav.NavigatorConfig:
+        return nav.NavigatorConfig.from_params(
+            {k: float(v) for k, v in self.params.values().items()}
+        )
+
+    def _on_param_set(self, name: str, _value: object) -> None:
+        # A PARAM_SET of MPC_XY_CRUISE, NAV_ACC_RAD, ... takes effect at once, as on PX4.
+        if name in nav.NAVIGATOR_PARAMS:
+            self.navigator.config = self._navigator_config()
+
+    def mission_problem(self) -> str | None:
+        """Why the stored mission cannot start now (PX4's feasibility checks), or None."""
+        return self.navigator.mission_problem(self.mission.items, self.estimate.pos_ned_m)
+
     # --- commands ---------------------------------------------------------------------------
     def command(self, command: int, params: tuple[float, ...], time_s: float) -> CommandResult:
         """A COMMAND_LONG / COMMAND_INT for the autopilot; NaN params mean "default"."""
@@ -177,7 +188,8 @@ class Autopilot:
                 return c.disarm(time_s, self.land_detector.landed, force)
             return CommandResult.DENIED
         if command == CMD_DO_SET_MODE:
-            return c.handle_set_mode(p[0], p[1], p[2], time_s, health)
+            problem = self.mission_problem()
+            return c.handle_set_mode(p[0], p[1], p[2], time_s, health, problem)
         if command == CMD_NAV_TAKEOFF:
             self._takeoff_alt_m = p[6] - self.home.alt_m if math.isfinite(p[6]) else None
             return c.request_mode(FlightMode.AUTO_TAKEOFF, time_s, health)
@@ -190,8 +202,8 @@ class Autopilot:
         if command == CMD_MISSION_START:
             if math.isfinite(p[0]) and not self.mission.set_current(int(p[0])):
                 return CommandResult.DENIED
-            valid = bool(self.mission.items)
-            return c.request_mode(FlightMode.AUTO_MISSION, time_s, health, mission_valid=valid)
+            problem = self.mission_problem()
+            return c.request_mode(FlightMode.AUTO_MISSION, time_s, health, problem)
         if command == CMD_DO_SET_CAM_TRIGG_DIST:  # PX4's camera_trigger: any mode
             ok = self.camera.set_distance(p[0], p[2], time_s, self.last_estimate)
             return CommandResult.ACCEPTED if ok else CommandResult.DENIED

@@ -330,7 +330,7 @@ class Commander:
 
     # --- mode requirements ------------------------------------------------------------------
     def _mode_unavailable(
-        self, mode: FlightMode, health: Health, time_s: float, mission_valid: bool = True
+        self, mode: FlightMode, health: Health, time_s: float, mission_problem: str | None = None
     ) -> str | None:
         """Why ``mode`` cannot run now (PX4 mode_requirements), or None."""
         if mode is FlightMode.MANUAL:
@@ -345,8 +345,8 @@ class Commander:
             return "no valid global position"
         if mode in (FlightMode.AUTO_RTL, FlightMode.AUTO_MISSION) and not health.home_set:
             return "no home position"
-        if mode is FlightMode.AUTO_MISSION and not mission_valid:
-            return "no valid mission"
+        if mode is FlightMode.AUTO_MISSION and mission_problem is not None:
+            return mission_problem
         return None
 
     # --- arming -----------------------------------------------------------------------------
@@ -430,14 +430,14 @@ class Commander:
         mode: FlightMode,
         time_s: float,
         health: Health | None = None,
-        mission_valid: bool = True,
+        mission_problem: str | None = None,
     ) -> CommandResult:
         """DO_SET_MODE / NAV_TAKEOFF / NAV_LAND / NAV_RETURN_TO_LAUNCH: ACCEPTED or
         TEMPORARILY_REJECTED (with a STATUSTEXT), as PX4's ``UserModeIntention::change``."""
         if health is not None:
             self._health = health
         if self.armed and mode is not FlightMode.AUTO_LAND:
-            reason = self._mode_unavailable(mode, self._health, time_s, mission_valid)
+            reason = self._mode_unavailable(mode, self._health, time_s, mission_problem)
             if reason is not None:
                 self._event(
                     time_s,
@@ -454,9 +454,10 @@ class Commander:
 
     def handle_set_mode(
         self, base_mode: float, main_mode: float, sub_mode: float, time_s: float,
-        health: Health | None = None,
+        health: Health | None = None, mission_problem: str | None = None,
     ) -> CommandResult:  # fmt: skip
-        """MAV_CMD_DO_SET_MODE params 1-3, decoded as Commander.cpp does."""
+        """MAV_CMD_DO_SET_MODE params 1-3, decoded as Commander.cpp does; ``mission_problem``
+        (why the stored mission cannot fly, None if it can) matters for AUTO.MISSION."""
         values = (base_mode, main_mode, sub_mode)
         if not all(math.isfinite(v) for v in values[:2]):
             return CommandResult.DENIED
@@ -469,7 +470,7 @@ class Commander:
         if mode is None:
             self._event(time_s, Severity.CRITICAL, "Unsupported mode")
             return CommandResult.UNSUPPORTED
-        return self.request_mode(mode, time_s, health)
+        return self.request_mode(mode, time_s, health, mission_problem)
 
     # --- failsafes --------------------------------------------------------------------------
     def _clear_failsafes(self) -> None:

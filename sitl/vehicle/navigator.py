@@ -97,6 +97,7 @@ NAVIGATOR_PARAMS: dict[str, _Param] = {
     "NAV_MC_ALT_RAD": _Param("alt_acceptance_radius_m", 0.05, 200.0),
     "MIS_YAW_ERR": _Param("yaw_error_deg", 0.0, 90.0),
     "MIS_YAW_TMT": _Param("yaw_timeout_s", -1.0, 20.0),
+    "MIS_DIST_1WP": _Param("first_wp_max_dist_m", -1.0, 10000.0),
     "RTL_RETURN_ALT": _Param("rtl_return_alt_m", 0.0, _INF),
     "RTL_DESCEND_ALT": _Param("rtl_descend_alt_m", 0.0, _INF),
     "RTL_LAND_DELAY": _Param("rtl_land_delay_s", -1.0, _INF),
@@ -136,6 +137,7 @@ class NavigatorConfig:
     alt_acceptance_radius_m: float = 0.8  # NAV_MC_ALT_RAD
     yaw_error_deg: float = 12.0  # MIS_YAW_ERR
     yaw_timeout_s: float = -1.0  # MIS_YAW_TMT (-1: wait for the heading)
+    first_wp_max_dist_m: float = 900.0  # MIS_DIST_1WP (<= 0: no check)
     rtl_return_alt_m: float = 30.0  # RTL_RETURN_ALT (rc.mc_defaults)
     rtl_descend_alt_m: float = 10.0  # RTL_DESCEND_ALT (rc.mc_defaults)
     rtl_land_delay_s: float = 0.0  # RTL_LAND_DELAY (-1: loiter, do not land)
@@ -713,6 +715,29 @@ class Navigator:
         self._reported_current = None
         self._start_item(time_s)
         return True
+
+    def mission_problem(
+        self, items: Sequence[mi.MissionItem], position_ned_m: np.ndarray
+    ) -> str | None:
+        """Why ``items`` cannot start from ``position_ned_m``, or None: an empty mission, or a
+        first position item MIS_DIST_1WP or farther (PX4 v1.15 FeasibilityChecker::
+        checkHorizontalDistanceToFirstWaypoint: a mission stored for another take-off site)."""
+        if not items:
+            return "no valid mission"
+        limit = self.config.first_wp_max_dist_m
+        if limit <= 0.0:
+            return None
+        for item in items:
+            if item.command not in _POSITION_COMMANDS:
+                continue
+            target = self._item_position(item)
+            if target is None or not math.isfinite(target[0]):  # lat/lon 0: here
+                return None
+            distance = math.hypot(*(target[:2] - position_ned_m[:2]))
+            if distance < limit:
+                return None
+            return f"First waypoint too far away: {int(distance)}m, {int(limit)} max"
+        return None
 
     def set_mission_current(self, seq: int) -> bool:
         """MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT: fly item ``seq`` next. In a mission

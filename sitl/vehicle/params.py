@@ -383,6 +383,15 @@ _VEHICLE_SPECS: tuple[ParamSpec, ...] = (
         "m",
         "Takeoff altitude above home when NAV_TAKEOFF gives none (max ours).",
     ),
+    _r(
+        "MIS_DIST_1WP",
+        900.0,
+        -1.0,
+        10000.0,
+        "m",
+        "A mission whose first waypoint is this far or farther from the vehicle does not "
+        "start (a mission left from another site); <= 0 disables.",
+    ),
     _r("MPC_TKO_SPEED", 1.5, 1.0, 5.0, "m/s", "Climb speed of an automatic takeoff."),
     _r(
         "MPC_LAND_SPEED",
