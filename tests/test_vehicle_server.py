@@ -309,3 +309,27 @@ def test_a_mission_planned_for_another_site_does_not_start(setup):
     run(sim, server, 0.2)
     assert ap.mission_problem() is None
     assert ap.command(300, (0.0,), sim.time_s) is CommandResult.ACCEPTED
+
+
+def test_armed_in_a_hold_mode_the_vehicle_waits_on_the_ground_until_asked_to_climb(setup):
+    """PX4: no take-off without a climb demand (FlightTask::_checkTakeoff), and
+    COM_DISARM_PRFLT (10 s) disarms a vehicle that never took off; a reposition 5 m up
+    (DO_REPOSITION, AUTO.LOITER) takes it off."""
+    from sitl.vehicle.commander import CommandResult
+
+    sim, server, _gcs = setup
+    ap = sim.autopilot
+    while ap.commander.arming_failures(ap.health(sim.time_s), sim.time_s):
+        run(sim, server, 0.5)
+    assert ap.command(400, (1.0,), sim.time_s) is CommandResult.ACCEPTED
+    run(sim, server, 9.0)
+    assert ap.commander.armed and ap.land_detector.landed
+    assert -sim.plant.state.pos_ned_m[2] < 0.005
+    run(sim, server, 2.0)
+    assert not ap.commander.armed
+    assert ap.command(400, (1.0,), sim.time_s) is CommandResult.ACCEPTED
+    home = ap.home
+    up = (-1.0, 1.0, 0.0, math.nan, home.lat_deg, home.lon_deg, home.alt_m + 5.0)
+    assert ap.command(192, up, sim.time_s) is CommandResult.ACCEPTED
+    run(sim, server, 5.0)
+    assert not ap.land_detector.landed and -sim.plant.state.pos_ned_m[2] > 4.5

@@ -381,6 +381,15 @@ class Autopilot:
             return self._position_target
         self._next_position_s = time_s + POSITION_PERIOD_S - 1e-9
         setpoint = self.navigator.update(time_s, estimate)
+        if (
+            mode in (FlightMode.POSCTL, FlightMode.AUTO_LOITER)
+            and self.land_detector.landed
+            and not _wants_takeoff(setpoint, estimate)
+        ):
+            # Armed on the ground in a hold mode, the vehicle waits there at idle (and
+            # COM_DISARM_PRFLT disarms it) rather than hover a few cm up and "take off".
+            self._position_target = None
+            return None
         self._position_target = self.position_loop.update(estimate, setpoint, POSITION_PERIOD_S)
         return self._position_target
 
@@ -410,6 +419,14 @@ class Autopilot:
 
     def statustext(self, text: str, severity: Severity = Severity.INFO) -> Event:
         return Event(self.time_s, severity, text)
+
+
+def _wants_takeoff(setpoint: Setpoint, estimate: VehicleState) -> bool:
+    """PX4's FlightTask::_checkTakeoff: a position setpoint 0.2 m above the vehicle or a
+    climb faster than 0.3 m/s asks a landed vehicle to take off."""
+    return bool(
+        setpoint.pos_ned_m[2] < estimate.pos_ned_m[2] - 0.2 or setpoint.vel_ned_mps[2] < -0.3
+    )
 
 
 class _Stamped(Protocol):
