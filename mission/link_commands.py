@@ -18,6 +18,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from flightstack.option_types import integer, number
 from flightstack.vehicle_url import DEFAULT_VEHICLE_URL
 from sitl.vehicle import mission_items as mi
 from sitl.vehicle.mission_items import MissionItem
@@ -44,7 +45,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         "--method", choices=("mode", "command"), default="mode",
         help="DO_SET_MODE AUTO.MISSION (MAVSDK) or MAV_CMD_MISSION_START (default: mode)",
     )  # fmt: skip
-    start.add_argument("--from-item", type=_seq, metavar="SEQ", help="continue from item SEQ")
+    start.add_argument("--from-item", type=integer(0), metavar="SEQ", help="continue from item SEQ")
     status = _add(subparsers, "status", "show mission progress until it finishes", _status)
     status.add_argument("--once", action="store_true", help="print one line and exit")
 
@@ -61,32 +62,12 @@ def _add(
         help=f"vehicle URL, MAVSDK syntax (default {DEFAULT_VEHICLE_URL})",
     )  # fmt: skip
     parser.add_argument(
-        "--timeout", type=_timeout, default=DEFAULT_TIMEOUT_S, metavar="S",
+        "--timeout", type=number(0, strict_low=True), default=DEFAULT_TIMEOUT_S, metavar="S",
         help=f"wait this long for the heartbeat and each answer (default {DEFAULT_TIMEOUT_S:g})",
     )  # fmt: skip
     parser.add_argument("--json", action="store_true", help="end with one JSON object line")
     parser.set_defaults(func=lambda args: _guarded(name, func, args))
     return parser
-
-
-def _timeout(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number of seconds, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be > 0 seconds, got {text}")
-    return value
-
-
-def _seq(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an item number, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
 
 
 class _Failed(Exception):
