@@ -160,7 +160,7 @@ class VehicleStatus:
     local_position_seen: bool = False
     texts: list[tuple[int, str]] = field(default_factory=list)  # (severity, text), last 50
     texts_received: int = 0
-    _statustext: StatustextJoiner = field(default_factory=lambda: StatustextJoiner())
+    _statustext: StatustextJoiner = field(default_factory=StatustextJoiner)
 
     def update(self, m: Any) -> None:
         kind = m.get_type()
