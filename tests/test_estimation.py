@@ -538,26 +538,45 @@ def test_compiled_gated_correction_matches_the_numpy_formulas():
         q_ref /= np.linalg.norm(q_ref)
         expected = (pos + dx[:3], vel + dx[3:6], bg + dx[9:12], ba + dx[12:15])
         test = np.empty(m)
-        q_new = np.empty(4)
-        ok, d_baro = ekf_module._gated_correct(
-            P, H, R, innov, 25.0, test, pos, vel, q, bg, ba, q_new
-        )
+        f = _filter(P, pos, vel, q, bg, ba)  # the filter buffer the kernel works on
+        f_P, f_pos, f_vel, f_q, f_bg, f_ba, _ = _filter_arrays(f)
+        ok, d_baro = ekf_module._gated_correct(f, H, R, innov, 25.0, test)
         assert ok == bool(np.all(test_ref <= 25.0))
         np.testing.assert_allclose(test, test_ref, rtol=1e-12)
         if ok:
-            np.testing.assert_allclose(P, P_ref, rtol=1e-10, atol=1e-14)
-            np.testing.assert_allclose(q_new, q_ref, atol=1e-14)
+            np.testing.assert_allclose(f_P, P_ref, rtol=1e-10, atol=1e-14)
+            np.testing.assert_allclose(f_q, q_ref, atol=1e-14)
             assert d_baro == pytest.approx(dx[15], rel=1e-12)
-            for got, want in zip((pos, vel, bg, ba), expected, strict=True):
+            for got, want in zip((f_pos, f_vel, f_bg, f_ba), expected, strict=True):
                 np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14)
     # An innovation far outside the gate changes nothing.
-    P0 = np.eye(16)
-    before = P0.copy()
+    zero = np.zeros(3)
+    f = _filter(np.eye(16), zero, zero, np.array([1.0, 0.0, 0.0, 0.0]), zero, zero)
+    before = f.copy()
     ok, _ = ekf_module._gated_correct(
-        P0, np.eye(1, 16), np.eye(1), np.array([100.0]), 25.0, np.empty(1), np.zeros(3),
-        np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3), np.zeros(3), np.empty(4),
-    )  # fmt: skip
-    assert not ok and np.array_equal(P0, before)
+        f, np.eye(1, 16), np.eye(1), np.array([100.0]), 25.0, np.empty(1)
+    )
+    assert not ok and np.array_equal(f, before)
+
+
+def _filter(P, pos, vel, q, bg, ba, offsets=None):
+    """An EKF's filter buffer (``ekf._views`` names its parts) holding these arrays."""
+    from flightstack.estimation import ekf as E
+
+    f = np.zeros(E._FILTER_SIZE)
+    views = E._views(f)
+    for index, value in ((10, P), (0, pos), (1, vel), (2, q), (3, bg), (4, ba), (8, offsets)):
+        if value is not None:
+            views[index][...] = value
+    return f
+
+
+def _filter_arrays(f):
+    """(P, pos, vel, q, bg, ba, offsets) of the filter buffer ``f``, as views."""
+    from flightstack.estimation import ekf as E
+
+    pos, vel, q, bg, ba, _, _, _, offsets, _, P, _ = E._views(f)
+    return P, pos, vel, q, bg, ba, offsets
 
 
 def _random_spd(rng, n=16):
@@ -577,18 +596,17 @@ def test_scalar_correction_kernel_matches_the_dense_joseph_update():
         state = [rng.normal(size=3) for _ in range(4)]
         q = rng.normal(size=4)
         q /= np.linalg.norm(q)
-        P1, P2 = P.copy(), P.copy()
-        s1, s2 = [v.copy() for v in state], [v.copy() for v in state]
+        f1, f2 = (_filter(P, state[0], state[1], q, state[2], state[3]) for _ in range(2))
         test = np.empty(1)
-        q1, q2 = q.copy(), q.copy()  # a rejected sample leaves q_out as it is
-        ok1, b1 = E._gated_correct(P1, h[None, :], np.array([[r]]), np.array([innov]), 25.0,
-                                   test, s1[0], s1[1], q, s1[2], s1[3], q1)  # fmt: skip
-        ok2, b2, t2 = E._scalar_correct(P2, h, r, innov, 25.0, s2[0], s2[1], q, s2[2], s2[3], q2)
+        ok1, b1 = E._gated_correct(f1, h[None, :], np.array([[r]]), np.array([innov]), 25.0,
+                                   test)  # fmt: skip
+        ok2, b2, t2 = E._scalar_correct(f2, h, r, innov, 25.0)
         assert ok1 == ok2 and t2 == pytest.approx(test[0], rel=1e-12)
-        np.testing.assert_allclose(P2, P1, rtol=1e-9, atol=1e-12)
-        np.testing.assert_allclose(q2, q1, rtol=1e-12, atol=1e-14)
         assert b2 == pytest.approx(b1, rel=1e-9, abs=1e-14)
-        for a, b in zip(s1, s2, strict=True):
+        P1, *s1 = _filter_arrays(f1)
+        P2, *s2 = _filter_arrays(f2)
+        np.testing.assert_allclose(P2, P1, rtol=1e-9, atol=1e-12)
+        for a, b in zip(s1, s2, strict=True):  # pos, vel, q, biases (offsets untouched)
             np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-14)
 
 
@@ -612,16 +630,14 @@ def test_mag_heading_kernel_matches_the_reference_set_up():
         H[0, 6:9] = r[2, :]
         std = 5e-3 / horizontal
         state = [rng.normal(size=3) for _ in range(4)]
-        s1, s2 = [v.copy() for v in state], [v.copy() for v in state]
-        P1, P2 = P.copy(), P.copy()
+        f1, f2 = (_filter(P, state[0], state[1], q, state[2], state[3]) for _ in range(2))
         test = np.empty(1)
-        q1, q2 = q.copy(), q.copy()
-        ok1, _ = E._gated_correct(P1, H, np.array([[std**2]]), np.array([innov]), 1e6, test,
-                                  s1[0], s1[1], q, s1[2], s1[3], q1)  # fmt: skip
-        status, t2, innov2, std2 = E._mag_heading(P2, q, field_b, decl, 5e-3, 1e6, s2[0],
-                                                  s2[1], s2[2], s2[3], q2)  # fmt: skip
+        ok1, _ = E._gated_correct(f1, H, np.array([[std**2]]), np.array([innov]), 1e6, test)
+        status, t2, innov2, std2 = E._mag_heading(f2, field_b, decl, 5e-3, 1e6)
         assert status == int(ok1) and innov2 == pytest.approx(innov, abs=1e-12)
         assert std2 == pytest.approx(std, rel=1e-12) and t2 == pytest.approx(test[0], rel=1e-9)
+        P1, _, _, q1, *_ = _filter_arrays(f1)
+        P2, _, _, q2, *_ = _filter_arrays(f2)
         np.testing.assert_allclose(P2, P1, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(q2, q1, rtol=1e-12, atol=1e-14)
 
@@ -649,8 +665,11 @@ def test_output_offset_kernel_matches_the_reference():
         expected[1] += vel0 - vel
         q_out = quat_multiply(E._quat_exp(expected[2]), q0)
         expected[2] = quat_log(quat_multiply(q_out, quat_conjugate(q)))
-        E._carry_offsets(offsets, pos0, vel0, q0, pos, vel, q)
-        np.testing.assert_allclose(offsets, expected, rtol=1e-12, atol=1e-14)
-        same = offsets.copy()
-        E._carry_offsets(offsets, pos, vel, q, pos, vel, q)  # nothing moved: unchanged
-        np.testing.assert_array_equal(offsets, same)
+        f = _filter(np.eye(16), pos, vel, q, np.zeros(3), np.zeros(3), offsets)
+        before = _filter(np.eye(16), pos0, vel0, q0, np.zeros(3), np.zeros(3))
+        E._carry_offsets(f, before)
+        carried = _filter_arrays(f)[6]
+        np.testing.assert_allclose(carried, expected, rtol=1e-12, atol=1e-14)
+        same = carried.copy()
+        E._carry_offsets(f, f.copy())  # nothing moved: unchanged
+        np.testing.assert_array_equal(carried, same)

@@ -68,6 +68,31 @@ _FIX_TYPE_3D = 3
 _BARO_H = np.zeros(N_ERR)  # the baro measures offset minus down: h = e_BB - e_pd
 _BARO_H[2], _BARO_H[BB] = -1.0, 1.0
 
+# The filter's arrays live in one float64 buffer (``Ekf._filter``) that the compiled kernels
+# take whole: each array argument costs a compiled call ~0.1 µs to unbox, and the
+# prediction had sixteen. Offsets of the arrays in the buffer (``_views`` names them):
+_AT_POS, _AT_VEL, _AT_Q, _AT_BG, _AT_BA = 0, 3, 6, 10, 13
+_AT_GYRO_SUM, _AT_RATE, _AT_TAUS, _AT_OFFSETS, _AT_Q_RATE = 16, 19, 22, 25, 34
+_AT_P = _AT_Q_RATE + N_ERR
+_AT_F = _AT_P + N_ERR * N_ERR
+_FILTER_SIZE = _AT_F + N_ERR * N_ERR
+
+
+@njit(cache=True)
+def _views(f):  # type: ignore[no-untyped-def]
+    """The filter buffer's arrays, as views: position, velocity, attitude, gyro bias,
+    accelerometer bias, the gyro summed since the last output, the body-rate output, the
+    output time constants (pos, vel, att), the output offsets (3, 3; rows pos, vel, att),
+    the process noise per second (16), the covariance P and the transition F (16, 16)."""
+    n = N_ERR
+    return (
+        f[_AT_POS:_AT_POS + 3], f[_AT_VEL:_AT_VEL + 3], f[_AT_Q:_AT_Q + 4],
+        f[_AT_BG:_AT_BG + 3], f[_AT_BA:_AT_BA + 3], f[_AT_GYRO_SUM:_AT_GYRO_SUM + 3],
+        f[_AT_RATE:_AT_RATE + 3], f[_AT_TAUS:_AT_TAUS + 3],
+        f[_AT_OFFSETS:_AT_OFFSETS + 9].reshape((3, 3)), f[_AT_Q_RATE:_AT_Q_RATE + n],
+        f[_AT_P:_AT_P + n * n].reshape((n, n)), f[_AT_F:_AT_F + n * n].reshape((n, n)),
+    )  # fmt: skip
+
 
 @njit(cache=True)
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -98,9 +123,13 @@ def _propagate(pos, vel, q, P, F, w, a, dt, q_rate):  # type: ignore[no-untyped-
     q_new /= math.sqrt(q_new[0] ** 2 + q_new[1] ** 2 + q_new[2] ** 2 + q_new[3] ** 2)
 
     F[0, 3] = F[1, 4] = F[2, 5] = dt
-    F[3:6, 6:9] = -(r @ _skew(a)) * dt
-    F[3:6, 12:15] = -r * dt
-    F[6:9, 6:9] = np.eye(3) - _skew(w) * dt
+    r_skew_a = r @ _skew(a)
+    skew_w = _skew(w)
+    for i in range(3):  # the blocks -(R [a]x) dt, -R dt and I - [w]x dt, element by element
+        for j in range(3):
+            F[3 + i, 6 + j] = -r_skew_a[i, j] * dt
+            F[3 + i, 12 + j] = -r[i, j] * dt
+            F[6 + i, 6 + j] = (1.0 if i == j else 0.0) - skew_w[i, j] * dt
     F[6, 9] = F[7, 10] = F[8, 11] = -dt
     P[:, :] = F @ P @ F.T
     for k in range(P.shape[0]):
@@ -150,24 +179,24 @@ def _imu_predict(pos, vel, q, P, F, gyro, accel, prev_gyro, prev_accel, bg, ba, 
 
 
 @njit(cache=True)
-def _imu_step(gyro_sum, pos, vel, q, P, F, gyro, accel, prev_gyro, prev_accel, bg, ba, dt_total,
-              q_rate, offsets, taus, q_out):  # type: ignore[no-untyped-def]  # fmt: skip
-    """``gyro`` added into ``gyro_sum``, then ``_imu_predict`` with its attitude into ``q_out``."""
+def _imu_step(f, gyro, accel, prev_gyro, prev_accel, dt_total):  # type: ignore[no-untyped-def]
+    """On the filter buffer ``f``: ``gyro`` added into the gyro sum, then ``_imu_predict``."""
+    pos, vel, q, bg, ba, gyro_sum, _, taus, offsets, q_rate, P, F = _views(f)
     for k in range(3):
         gyro_sum[k] += gyro[k]
     q_new = _imu_predict(pos, vel, q, P, F, gyro, accel, prev_gyro, prev_accel, bg, ba,
                          dt_total, q_rate, offsets, taus)  # fmt: skip
     for k in range(4):
-        q_out[k] = q_new[k]
+        q[k] = q_new[k]
 
 
 @njit(cache=True)
-def _gated_correct(P, H, R, innov, gate2, test, pos, vel, q, bg, ba, q_out):  # type: ignore[no-untyped-def]
-    """``Ekf._correct``: the innovation test per component into ``test``; if every one is
-    within the gate, the Joseph-form update (``_joseph_update``) and the error injection
-    into the nominal state (Solà 7.3.3) in place on ``P``, ``pos``, ``vel``, ``bg``, ``ba``,
-    the new attitude into ``q_out`` (an array out: returning one costs a boxing per call).
-    Returns (accepted, baro-offset correction)."""
+def _gated_correct(f, H, R, innov, gate2, test):  # type: ignore[no-untyped-def]
+    """``Ekf._correct`` on the filter buffer ``f``: the innovation test per component into
+    ``test``; if every one is within the gate, the Joseph-form update (``_joseph_update``)
+    and the error injection into the nominal state (Solà 7.3.3), in place. Returns
+    (accepted, baro-offset correction)."""
+    pos, vel, q, bg, ba, _, _, _, _, _, P, _ = _views(f)
     PHt = P @ np.ascontiguousarray(H.T)
     S = H @ PHt + R
     ok = True
@@ -178,33 +207,32 @@ def _gated_correct(P, H, R, innov, gate2, test, pos, vel, q, bg, ba, q_out):  # 
     if not ok:
         return False, 0.0
     dx = _joseph_update(P, PHt, S, innov, H, R)
-    _inject(dx, pos, vel, q, bg, ba, q_out)
+    _inject(dx, pos, vel, q, bg, ba)
     return True, dx[15]
 
 
 @njit(cache=True)
-def _inject(dx, pos, vel, q, bg, ba, q_out):  # type: ignore[no-untyped-def]
-    """The error injection into the nominal state (Solà 7.3.3): in place on ``pos``,
-    ``vel``, ``bg``, ``ba``, the new attitude into ``q_out``."""
+def _inject(dx, pos, vel, q, bg, ba):  # type: ignore[no-untyped-def]
+    """The error injection into the nominal state (Solà 7.3.3), in place."""
     for k in range(3):
         pos[k] += dx[k]
         vel[k] += dx[3 + k]
     q_new = quat_multiply(q, _quat_exp(dx[6:9]))
     q_new /= math.sqrt(q_new[0] ** 2 + q_new[1] ** 2 + q_new[2] ** 2 + q_new[3] ** 2)
     for k in range(4):
-        q_out[k] = q_new[k]
+        q[k] = q_new[k]
     for k in range(3):
         bg[k] += dx[9 + k]
         ba[k] += dx[12 + k]
 
 
 @njit(cache=True)
-def _scalar_correct(P, h, r, innov, gate2, pos, vel, q, bg, ba, q_out):  # type: ignore[no-untyped-def]
+def _scalar_correct(f, h, r, innov, gate2):  # type: ignore[no-untyped-def]
     """``_gated_correct`` for one measurement row ``h`` (16) of variance ``r``: the Joseph
     form (I - K h) P (I - K h)ᵀ + K r Kᵀ expanded for a rank-one H, which is
-    P - K (Ph)ᵀ - (Ph) Kᵀ + s K Kᵀ, O(n²) instead of three dense products. The new
-    attitude goes into ``q_out``. Returns (accepted, baro-offset correction, normalised
-    innovation squared)."""
+    P - K (Ph)ᵀ - (Ph) Kᵀ + s K Kᵀ, O(n²) instead of three dense products. Returns
+    (accepted, baro-offset correction, normalised innovation squared)."""
+    pos, vel, q, bg, ba, _, _, _, _, _, P, _ = _views(f)
     n = P.shape[0]
     ph = P @ h
     s = r
@@ -225,18 +253,18 @@ def _scalar_correct(P, h, r, innov, gate2, pos, vel, q, bg, ba, q_out):  # type:
     for i in range(n):
         for j in range(n):
             P[i, j] = 0.5 * (P_new[i, j] + P_new[j, i])
-    _inject(dx, pos, vel, q, bg, ba, q_out)
+    _inject(dx, pos, vel, q, bg, ba)
     return True, dx[15], test
 
 
 @njit(cache=True)
-def _mag_heading(P, q, field_b, declination, mag_std, gate2, pos, vel, bg, ba, q_out):  # type: ignore[no-untyped-def]
-    """``Ekf._mag`` in heading mode, set-up and correction in one call: the measured field
-    rotated into NED should point along the declination; the difference is a rotation
-    about world down, δθ_body = Rᵀ e_down δψ, so h = e_downᵀ R. The new attitude goes into
-    ``q_out``. Returns (status: -1 too little horizontal field, 0 gated out, 1 fused;
-    test; innovation; σ)."""
-    r = quat_to_dcm(q)
+def _mag_heading(f, field_b, declination, mag_std, gate2):  # type: ignore[no-untyped-def]
+    """``Ekf._mag`` in heading mode on the filter buffer ``f``, set-up and correction in one
+    call: the measured field rotated into NED should point along the declination; the
+    difference is a rotation about world down, δθ_body = Rᵀ e_down δψ, so h = e_downᵀ R.
+    Returns (status: -1 too little horizontal field, 0 gated out, 1 fused; test;
+    innovation; σ)."""
+    r = quat_to_dcm(f[_AT_Q : _AT_Q + 4])
     fw0 = r[0, 0] * field_b[0] + r[0, 1] * field_b[1] + r[0, 2] * field_b[2]
     fw1 = r[1, 0] * field_b[0] + r[1, 1] * field_b[1] + r[1, 2] * field_b[2]
     horizontal = math.hypot(fw0, fw1)
@@ -244,13 +272,12 @@ def _mag_heading(P, q, field_b, declination, mag_std, gate2, pos, vel, bg, ba, q
         return -1, 0.0, 0.0, 0.0
     a = declination - math.atan2(fw1, fw0)
     innov = (a + math.pi) % (2.0 * math.pi) - math.pi
-    h = np.zeros(P.shape[0])
+    h = np.zeros(N_ERR)
     h[6] = r[2, 0]
     h[7] = r[2, 1]
     h[8] = r[2, 2]
     std_rad = mag_std / horizontal
-    ok, _, test = _scalar_correct(P, h, std_rad * std_rad, innov, gate2, pos, vel, q, bg, ba,
-                                  q_out)  # fmt: skip
+    ok, _, test = _scalar_correct(f, h, std_rad * std_rad, innov, gate2)
     return (1 if ok else 0), test, innov, std_rad
 
 
@@ -269,9 +296,14 @@ def _quat_log_c(q: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def _carry_offsets(offsets, pos0, vel0, q0, pos, vel, q):  # type: ignore[no-untyped-def]
-    """Output predictor: what a correction moved the filter by (from ``pos0``, ``vel0``,
-    ``q0``) joins the offsets, so the output does not jump (rows pos, vel, att)."""
+def _carry_offsets(f, before):  # type: ignore[no-untyped-def]
+    """Output predictor: what a correction moved the filter buffer ``f`` by (from
+    ``before``, its position, velocity and attitude then) joins the offsets, so the output
+    does not jump (rows pos, vel, att)."""
+    pos, vel, q, _, _, _, _, _, offsets, _, _, _ = _views(f)
+    pos0 = before[_AT_POS : _AT_POS + 3]
+    vel0 = before[_AT_VEL : _AT_VEL + 3]
+    q0 = before[_AT_Q : _AT_Q + 4]
     same_q = True
     for k in range(3):
         offsets[0, k] += pos0[k] - pos[k]
@@ -285,9 +317,10 @@ def _carry_offsets(offsets, pos0, vel0, q0, pos, vel, q):  # type: ignore[no-unt
 
 
 @njit(cache=True)
-def _output(pos, vel, q, offsets, pos_out, vel_out, q_out):  # type: ignore[no-untyped-def]
-    """The output predictor's state into the ``*_out`` arrays: filter state plus the offsets
-    (rows pos, vel, att)."""
+def _output(f, pos_out, vel_out, q_out):  # type: ignore[no-untyped-def]
+    """The output predictor's state into the ``*_out`` arrays: the filter buffer ``f``'s
+    state plus the offsets (rows pos, vel, att)."""
+    pos, vel, q, _, _, _, _, _, offsets, _, _, _ = _views(f)
     q_new = quat_multiply(_quat_exp(offsets[2]), q)
     q_new /= math.sqrt(q_new[0] ** 2 + q_new[1] ** 2 + q_new[2] ** 2 + q_new[3] ** 2)
     for k in range(3):
@@ -298,12 +331,12 @@ def _output(pos, vel, q, offsets, pos_out, vel_out, q_out):  # type: ignore[no-u
 
 
 @njit(cache=True)
-def _output_rates(pos, vel, q, offsets, pos_out, vel_out, q_out, gyro_sum, count, bias, gain,
-                  rate_out, rates):  # type: ignore[no-untyped-def]  # fmt: skip
+def _output_rates(f, pos_out, vel_out, q_out, rates, count, gain):  # type: ignore[no-untyped-def]
     """``_output`` and ``Ekf._body_rates`` in one call, ``count`` > 0 gyro samples summed in
-    ``gyro_sum`` (zeroed here): the low-passed rate (``gain`` dt/(τ+dt), or -1 for none) in
-    place in ``rate_out`` and copied into ``rates``."""
-    _output(pos, vel, q, offsets, pos_out, vel_out, q_out)
+    the buffer's gyro sum (zeroed here): the low-passed rate (``gain`` dt/(τ+dt), or -1 for
+    none) in place in the buffer's rate output and copied into ``rates``."""
+    _, _, _, bias, _, gyro_sum, rate_out, _, _, _, _, _ = _views(f)
+    _output(f, pos_out, vel_out, q_out)
     for k in range(3):
         mean = gyro_sum[k] / count - bias[k]
         gyro_sum[k] = 0.0
@@ -446,18 +479,21 @@ class Ekf:
         self._raw.reset()
         self.initialised = False
         self.time_s: float | None = None
-        self.pos_ned_m = np.zeros(3)
-        self.vel_ned_mps = np.zeros(3)
-        self.q_frd_to_ned = np.array([1.0, 0.0, 0.0, 0.0])
-        self.gyro_bias_frd_radps = np.zeros(3)
-        self.accel_bias_frd_mps2 = np.zeros(3)
+        # The filter's arrays: views of one buffer, which the kernels take (``_views``).
+        # They are updated in place, never rebound.
+        self._filter = np.zeros(_FILTER_SIZE)
+        (
+            self.pos_ned_m, self.vel_ned_mps, self.q_frd_to_ned, self.gyro_bias_frd_radps,
+            self.accel_bias_frd_mps2, self._gyro_sum, self._rate_out, self._taus,
+            self._offsets, self._q_rate, self.P, self._F,
+        ) = _views(self._filter)  # fmt: skip
+        self.q_frd_to_ned[0] = 1.0
+        self.P[:, :] = np.eye(N_ERR)
+        self._F[:, :] = np.eye(N_ERR)
         self.baro_bias_m = 0.0
         self._baro_bias_known = False
-        self.P = np.eye(N_ERR)
-        self._F = np.eye(N_ERR)
-        self._q_rate = np.zeros(N_ERR)  # process noise per second, from params
+        # ``_q_rate``: process noise per second, and ``_taus``: output_tau_*, of these params.
         self._q_rate_params: EkfParams | None = None
-        self._taus = np.zeros(3)  # output_tau_* of those params
         self._last_gyro: np.ndarray | None = None
         self._last_accel: np.ndarray | None = None
         self._clear_output()
@@ -488,14 +524,14 @@ class Ekf:
             or any(finite_array(v, 3) is None for v in values)
         ):
             raise ValueError(f"initial state must be finite, got {state!r}")
-        self.pos_ned_m = np.asarray(state.pos_ned_m, dtype=float).copy()
-        self.vel_ned_mps = np.asarray(state.vel_ned_mps, dtype=float).copy()
-        self.q_frd_to_ned = q / np.linalg.norm(q)
-        self.gyro_bias_frd_radps = (
-            np.zeros(3) if gyro_bias_frd_radps is None else np.array(gyro_bias_frd_radps, float)
+        self.pos_ned_m[:] = np.asarray(state.pos_ned_m, dtype=float)
+        self.vel_ned_mps[:] = np.asarray(state.vel_ned_mps, dtype=float)
+        self.q_frd_to_ned[:] = q / np.linalg.norm(q)
+        self.gyro_bias_frd_radps[:] = (
+            0.0 if gyro_bias_frd_radps is None else np.array(gyro_bias_frd_radps, float)
         )
-        self.accel_bias_frd_mps2 = (
-            np.zeros(3) if accel_bias_frd_mps2 is None else np.array(accel_bias_frd_mps2, float)
+        self.accel_bias_frd_mps2[:] = (
+            0.0 if accel_bias_frd_mps2 is None else np.array(accel_bias_frd_mps2, float)
         )
         self.time_s = float(time_s)
         self._baro_bias_known = False  # re-learnt from the next baro sample
@@ -503,21 +539,20 @@ class Ekf:
             cov = np.array(covariance, dtype=float)
             if cov.shape != (N_ERR, N_ERR) or not np.isfinite(cov).all():
                 raise ValueError(f"covariance must be a finite {N_ERR}x{N_ERR} matrix")
-            self.P = 0.5 * (cov + cov.T)
+            self.P[:, :] = 0.5 * (cov + cov.T)
         else:
-            self.P = self._initial_covariance(pos_std_m, pos_std_m)
+            self.P[:, :] = self._initial_covariance(pos_std_m, pos_std_m)
         self._clear_output()
         self.initialised = True
 
     def _clear_output(self) -> None:
         """Output predictor and body-rate output back to the filter state."""
-        self._offsets = np.zeros((3, 3))  # rows pos, vel, att (``_imu_predict`` decays them)
-        self._off_pos = self._offsets[0]
-        self._off_vel = self._offsets[1]
-        self._off_att = self._offsets[2]  # world-frame rotation vector: q_out = Exp(off) ⊗ q
-        self._gyro_sum = np.zeros(3)
+        # Offset rows pos, vel, att (``_imu_predict`` decays them); the attitude one is a
+        # world-frame rotation vector: q_out = Exp(off) ⊗ q.
+        self._offsets[:, :] = 0.0
+        self._gyro_sum[:] = 0.0
         self._gyro_count = 0
-        self._rate_out: np.ndarray | None = None
+        self._rate_known = False  # ``_rate_out`` holds no rate yet
 
     def _initial_covariance(self, pos_h_std_m: float, pos_v_std_m: float) -> np.ndarray:
         p = self.params
@@ -541,10 +576,10 @@ class Ekf:
         if q is None:
             return
         fix = self._last_gps
-        self.pos_ned_m = geodetic_to_ned(fix.lat_deg, fix.lon_deg, fix.alt_m, self.home)
-        self.vel_ned_mps = np.asarray(fix.vel_ned_mps, dtype=float).copy()
-        self.q_frd_to_ned = q
-        self.P = self._initial_covariance(
+        self.pos_ned_m[:] = geodetic_to_ned(fix.lat_deg, fix.lon_deg, fix.alt_m, self.home)
+        self.vel_ned_mps[:] = np.asarray(fix.vel_ned_mps, dtype=float)
+        self.q_frd_to_ned[:] = q
+        self.P[:, :] = self._initial_covariance(
             max(fix.eph_m, self.params.gps_pos_std_floor_m),
             max(fix.epv_m, self.params.gps_pos_std_floor_m),
         )
@@ -559,18 +594,15 @@ class Ekf:
         if not self.initialised:
             return self._raw.state
         pos, vel, q = np.empty(3), np.empty(3), np.empty(4)
-        rate_out = self._rate_out
-        if self._gyro_count > 0 and rate_out is not None:  # the usual case: one call
+        if self._gyro_count > 0 and self._rate_known:  # the usual case: one call
             rates = np.empty(3)
             tau = self.params.rate_filter_s
             dt = 1.0 / 250.0 if self._gyro_dt_s is None else self._gyro_dt_s
             gain = dt / (tau + dt) if tau > 0.0 else -1.0
-            _output_rates(self.pos_ned_m, self.vel_ned_mps, self.q_frd_to_ned, self._offsets,
-                          pos, vel, q, self._gyro_sum, self._gyro_count,
-                          self.gyro_bias_frd_radps, gain, rate_out, rates)  # fmt: skip
+            _output_rates(self._filter, pos, vel, q, rates, self._gyro_count, gain)
             self._gyro_count = 0
             return VehicleState(pos, vel, q, rates)
-        _output(self.pos_ned_m, self.vel_ned_mps, self.q_frd_to_ned, self._offsets, pos, vel, q)
+        _output(self._filter, pos, vel, q)
         return VehicleState(pos, vel, q, self._body_rates())
 
     @property
@@ -590,15 +622,16 @@ class Ekf:
         """Bias-corrected gyro averaged over the samples since the last read, low-passed."""
         if self._gyro_count > 0:
             mean = self._gyro_sum / self._gyro_count - self.gyro_bias_frd_radps
-            self._gyro_sum = np.zeros(3)
+            self._gyro_sum[:] = 0.0
             self._gyro_count = 0
             tau = self.params.rate_filter_s
-            if self._rate_out is None or tau <= 0.0:
-                self._rate_out = mean
+            if not self._rate_known or tau <= 0.0:
+                self._rate_out[:] = mean
             else:
                 dt = 1.0 / 250.0 if self._gyro_dt_s is None else self._gyro_dt_s
-                self._rate_out = self._rate_out + (dt / (tau + dt)) * (mean - self._rate_out)
-        if self._rate_out is None:
+                self._rate_out[:] = self._rate_out + (dt / (tau + dt)) * (mean - self._rate_out)
+            self._rate_known = True
+        if not self._rate_known:
             gyro = self._last_gyro if self._last_gyro is not None else self.gyro_bias_frd_radps
             return gyro - self.gyro_bias_frd_radps
         return self._rate_out.copy()
@@ -635,7 +668,7 @@ class Ekf:
             return
         if readings.gps is None and readings.baro is None and readings.mag is None:
             return
-        pos, vel, q = self.pos_ned_m.copy(), self.vel_ned_mps.copy(), self.q_frd_to_ned.copy()
+        before = self._filter[: _AT_Q + 4].copy()  # position, velocity and attitude
         if readings.gps is not None:
             self._gps(readings.gps)
         if readings.baro is not None:
@@ -643,8 +676,7 @@ class Ekf:
         if readings.mag is not None:
             self._mag(readings.mag)
         # Output predictor: what the corrections just moved is handed out gradually.
-        _carry_offsets(self._offsets, pos, vel, q, self.pos_ned_m, self.vel_ned_mps,
-                       self.q_frd_to_ned)  # fmt: skip
+        _carry_offsets(self._filter, before)
 
     def _in_time(self, name: str, time_s: float) -> bool:
         """``_accept(name, time_s)``, its usual case (a float time after the last accepted,
@@ -707,13 +739,7 @@ class Ekf:
         # one compiled call.
         if self._q_rate_params is not self.params:
             self._update_q_rate()
-        q = np.empty(4)
-        _imu_step(
-            self._gyro_sum, self.pos_ned_m, self.vel_ned_mps, self.q_frd_to_ned, self.P, self._F,
-            gyro, accel, prev_gyro, prev_accel, self.gyro_bias_frd_radps,
-            self.accel_bias_frd_mps2, dt_total, self._q_rate, self._offsets, self._taus, q,
-        )  # fmt: skip
-        self.q_frd_to_ned = q
+        _imu_step(self._filter, gyro, accel, prev_gyro, prev_accel, dt_total)
         self.time_s = time_s
 
     def _update_q_rate(self) -> None:
@@ -727,44 +753,35 @@ class Ekf:
             q_rate[BG] = p.gyro_bias_walk_radps2_rthz**2
             q_rate[BA] = p.accel_bias_walk_mps3_rthz**2
             q_rate[BB] = p.baro_bias_walk_mps_rthz**2
-            self._taus = np.array([p.output_tau_pos_s, p.output_tau_vel_s, p.output_tau_att_s])
+            self._taus[:] = (p.output_tau_pos_s, p.output_tau_vel_s, p.output_tau_att_s)
             self._q_rate_params = p
 
     def _correct(self, name: str, innov: np.ndarray, H: np.ndarray, R: np.ndarray) -> bool:
         """Gated EKF update (Joseph form) and error injection and reset (Solà 7.3–7.4)."""
         test = np.empty(innov.shape[0])
-        q = np.empty(4)
         accepted, d_baro = _gated_correct(
-            self.P, H, R, innov, self.params.gate_sigma**2, test, self.pos_ned_m,
-            self.vel_ned_mps, self.q_frd_to_ned, self.gyro_bias_frd_radps,
-            self.accel_bias_frd_mps2, q,
-        )  # fmt: skip
+            self._filter, H, R, innov, self.params.gate_sigma**2, test
+        )  # the state corrected in place
         self.innovation_test[name] = test
         if not accepted:
             self.stats.rejected_gate[name] += 1
             return False
-        self.q_frd_to_ned = q  # position, velocity and biases were corrected in place
         self.baro_bias_m += float(d_baro)
         self.stats.accepted[name] += 1
         return True
 
     def _correct_scalar(self, name: str, innov: float, h: np.ndarray, r: float) -> bool:
         """``_correct`` for a single measurement row ``h`` of variance ``r``."""
-        q = np.empty(4)
         accepted, d_baro, test = _scalar_correct(
-            self.P, h, r, innov, self.params.gate_sigma**2, self.pos_ned_m, self.vel_ned_mps,
-            self.q_frd_to_ned, self.gyro_bias_frd_radps, self.accel_bias_frd_mps2, q,
-        )  # fmt: skip
-        return self._after_correct(name, accepted, q, d_baro, test)
+            self._filter, h, r, innov, self.params.gate_sigma**2
+        )  # the state corrected in place
+        return self._after_correct(name, accepted, d_baro, test)
 
-    def _after_correct(
-        self, name: str, accepted: bool, q: np.ndarray, d_baro: float, test: float
-    ) -> bool:
+    def _after_correct(self, name: str, accepted: bool, d_baro: float, test: float) -> bool:
         self.innovation_test[name] = np.array([test])
         if not accepted:
             self.stats.rejected_gate[name] += 1
             return False
-        self.q_frd_to_ned = q
         self.baro_bias_m += float(d_baro)
         self.stats.accepted[name] += 1
         return True
@@ -813,7 +830,8 @@ class Ekf:
         ok = self._correct("gps", innov, H, np.diag(std**2))
         if self._rejected_too_long("gps", ok, fix.time_s, p.gps_reset_timeout_s):
             # EKF2-style reset: trust the fix, drop the correlations of the states reset.
-            self.pos_ned_m, self.vel_ned_mps = pos, vel.copy()
+            self.pos_ned_m[:] = pos
+            self.vel_ned_mps[:] = vel
             self.P[:6, :] = 0.0
             self.P[:, :6] = 0.0
             self.P[:6, :6] = np.diag(std**2)
@@ -859,30 +877,27 @@ class Ekf:
             self._correct("mag", field_b - predicted, H, np.eye(3) * p.mag_std_ga**2)
             return
         # Tilt-compensated heading (``_mag_heading``): set-up and correction compiled.
-        q = np.empty(4)
         status, test, innov, std_rad = _mag_heading(
-            self.P, self.q_frd_to_ned, field_b, self.declination_rad, p.mag_std_ga,
-            p.gate_sigma**2, self.pos_ned_m, self.vel_ned_mps, self.gyro_bias_frd_radps,
-            self.accel_bias_frd_mps2, q,
-        )  # fmt: skip
+            self._filter, field_b, self.declination_rad, p.mag_std_ga, p.gate_sigma**2
+        )  # the state corrected in place
         if status < 0:
             self.stats.rejected_bad["mag"] += 1
             return
-        ok = self._after_correct("mag", status > 0, q, 0.0, test)
+        ok = self._after_correct("mag", status > 0, 0.0, test)
         if self._rejected_too_long("mag", ok, mag.time_s, p.heading_reset_timeout_s):
             self._reset_yaw(float(innov), std_rad)
 
     def _reset_yaw(self, yaw_change_rad: float, std_rad: float) -> None:
         """Rotate the attitude about world down by the heading innovation (EKF2 yaw reset)."""
         dq = quat_from_axis_angle(np.array([0.0, 0.0, 1.0]), yaw_change_rad)
-        self.q_frd_to_ned = quat_multiply(dq, self.q_frd_to_ned)
+        self.q_frd_to_ned[:] = quat_multiply(dq, self.q_frd_to_ned)
         r = quat_to_dcm(self.q_frd_to_ned)
         down_b = r[2, :]
         # Replace the variance along the yaw direction, drop its correlations.
         proj = np.eye(3) - np.outer(down_b, down_b)
         G = np.eye(N_ERR)
         G[TH, TH] = proj
-        self.P = G @ self.P @ G.T
+        self.P[:, :] = G @ self.P @ G.T
         self.P[TH, TH] += np.outer(down_b, down_b) * max(std_rad, 0.05) ** 2
         self._first_reject_s["mag"] = None
         self.stats.resets["mag"] += 1
