@@ -208,11 +208,11 @@ def _mamdani(s, sd, centres, inv_two_var, cell_label, out_mf, lo, hi, w_num, w_d
         for i in range(n):
             for j in range(n):
                 w = min(mu_s[i], mu_sd[j])
-                k = cell_label[i * n + j]
+                k = int(cell_label[i * n + j])  # int64 labels, or float ones (kernels' table)
                 if w > level[k]:
                     level[k] = w
                 if odd:
-                    k = cell_label[(n - 1 - i) * n + (n - 1 - j)]
+                    k = int(cell_label[(n - 1 - i) * n + (n - 1 - j)])
                     if w > level_reflected[k]:
                         level_reflected[k] = w
         out[b] = _centroid(level, out_mf, w_num, w_den)

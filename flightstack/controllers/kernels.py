@@ -11,10 +11,18 @@ Layouts (all float64, C-contiguous):
 
 - ``surf`` (4, 3): the surface's state, rows S, filtered Ṡ, d̂ and the switching gain k
   (the law's state row 0), updated in place when the loop's output is finite;
-- ``law`` (9, 3): rows slope a, γ_d, then the switching law's k0, k_min, k_max, rate,
-  leak, s_scale, sdot_scale (fuzzy) or boundary layer φ in row 8 (saturated sign);
-- ``scal`` (8,): law code, Ṡ filter time constant, d_max, f_max of the fuzzy odd part,
-  then loop constants (position: mass, max approach speed, max tilt; attitude: unused).
+- ``table``: a loop's fixed numbers in one array (one argument: each array argument costs a
+  compiled call ~0.1 µs to unbox), which ``_tables`` splits into views:
+  - ``law`` (9, 3): rows slope a, γ_d, then the switching law's k0, k_min, k_max, rate,
+    leak, s_scale, sdot_scale (fuzzy) or boundary layer φ in row 8 (saturated sign);
+  - ``scal`` (9,): law code, Ṡ filter time constant, d_max, f_max of the fuzzy odd part,
+    loop constants (position: mass, max approach speed, max tilt; attitude: unused), then
+    the fuzzy system's 1/(2σ²) and output grid size G;
+  - two loop vectors (3,): position: linear drag and unused; attitude: inertia and
+    rotational drag;
+  - the fuzzy system's tables (``FuzzySystem``): the 7 set centres, the output label of
+    each of the 49 rule cells (as floats), the output memberships (7, G) and the centroid
+    weights w_num and w_den (G each).
 """
 
 from __future__ import annotations
@@ -39,14 +47,41 @@ ROW_K0, ROW_KMIN, ROW_KMAX, ROW_RATE, ROW_LEAK, ROW_SSCALE, ROW_SDSCALE = 2, 3, 
 ROW_LAYER = 8
 # Entries of ``scal``.
 SC_LAW, SC_FILTER, SC_DMAX, SC_FMAX, SC_MASS, SC_VMAX, SC_TILT = 0, 1, 2, 3, 4, 5, 6
-N_SCAL = 8
+SC_INV_TWO_VAR, SC_GRID = 7, 8
+N_SCAL = 9
+# Offsets in ``table``, up to the fuzzy output memberships (whose size depends on G).
+AT_LAW, AT_SCAL, AT_VEC_A, AT_VEC_B, AT_CENTRES, AT_LABELS = 0, 27, 36, 39, 42, 49
+AT_OUT_MF = AT_LABELS + 49
+N_FUZZY_SETS = 7
+
+
+def table_size(grid_points: int) -> int:
+    """The length of a loop's ``table`` for a fuzzy output grid of ``grid_points``."""
+    return AT_OUT_MF + (N_FUZZY_SETS + 2) * grid_points
 
 
 @njit(cache=True)
-def surface_step(p, p_dot, e_dot, dt, adapt, primed, surf, law, scal, fz_c, fz_lab, fz_mf, fz_wn,
-                 fz_wd, fz_inv, pending, r):  # fmt: skip
+def _tables(table):
+    """The views of a loop's ``table`` (module docstring): law, scal, the two loop vectors,
+    then the fuzzy centres, cell labels, output memberships, w_num and w_den."""
+    grid = int(table[AT_SCAL + SC_GRID])
+    n = N_FUZZY_SETS
+    at_w_num = AT_OUT_MF + n * grid
+    return (
+        table[AT_LAW:AT_SCAL].reshape((9, 3)), table[AT_SCAL:AT_SCAL + N_SCAL],
+        table[AT_VEC_A:AT_VEC_A + 3], table[AT_VEC_B:AT_VEC_B + 3],
+        table[AT_CENTRES:AT_CENTRES + n], table[AT_LABELS:AT_OUT_MF],
+        table[AT_OUT_MF:at_w_num].reshape((n, grid)), table[at_w_num:at_w_num + grid],
+        table[at_w_num + grid:at_w_num + 2 * grid],
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def surface_step(p, p_dot, e_dot, dt, adapt, primed, surf, table, pending, r):  # fmt: skip
     """``SurfaceChannels.update`` + the law's ``step``: the auxiliary control into ``r``, the
     state after the step into ``pending`` (4, 3), same rows as ``surf``."""
+    law, scal, _, _, fz_c, fz_lab, fz_mf, fz_wn, fz_wd = _tables(table)
+    fz_inv = scal[SC_INV_TWO_VAR]
     s = np.empty(3)
     for i in range(3):
         s[i] = p[i] + e_dot[i]
@@ -99,11 +134,10 @@ def _finite3(r):
 
 
 @njit(cache=True)
-def attitude_step(q, w, q_t, thrust, rate_ff, dt, primed, surf, law, scal, inertia, rot_drag,
-                  fz_c, fz_lab, fz_mf, fz_wn, fz_wd, fz_inv, torque):  # fmt: skip
+def attitude_step(q, w, q_t, thrust, rate_ff, dt, primed, surf, table, torque):  # fmt: skip
     """``SlidingModeAttitude.update`` (4.23–4.37; see sliding_mode's module docstring): the
     torque into ``torque`` and True, with ``surf`` committed; False (nothing changed) when an
-    input or the output is not finite."""
+    input or the output is not finite. ``table``'s loop vectors: inertia, rotational drag."""
     total = thrust + dt
     for i in range(4):
         total += q[i] + q_t[i]
@@ -125,6 +159,7 @@ def attitude_step(q, w, q_t, thrust, rate_ff, dt, primed, surf, law, scal, inert
     p_dot = np.empty(3)
     e_dot = np.empty(3)
     adapt = np.ones(3, dtype=np.bool_)
+    law, _, inertia, rot_drag, _, _, _, _, _ = _tables(table)
     for i in range(3):
         e = 0.5 * (sign2 * qe[i])
         e_dot[i] = 0.5 * (rate_ff[i] - w[i])
@@ -132,8 +167,7 @@ def attitude_step(q, w, q_t, thrust, rate_ff, dt, primed, surf, law, scal, inert
         p_dot[i] = law[ROW_SLOPE, i] * e_dot[i]
     pending = np.empty((4, 3))
     r = np.empty(3)
-    surface_step(p, p_dot, e_dot, dt, adapt, primed, surf, law, scal, fz_c, fz_lab, fz_mf, fz_wn,
-                 fz_wd, fz_inv, pending, r)  # fmt: skip
+    surface_step(p, p_dot, e_dot, dt, adapt, primed, surf, table, pending, r)
     j = inertia
     jw0, jw1, jw2 = j[0] * w[0], j[1] * w[1], j[2] * w[2]
     gyro = (w[1] * jw2 - w[2] * jw1, w[2] * jw0 - w[0] * jw2, w[0] * jw1 - w[1] * jw0)
@@ -172,11 +206,11 @@ def _dot3(a, b):
 
 @njit(cache=True)
 def position_step(pos, vel, q, sp_pos, sp_vel, sp_acc, sp_jerk, yaw, yaw_rate, dt, primed,
-                  saturated, surf, law, scal, drag, fz_c, fz_lab, fz_mf, fz_wn, fz_wd, fz_inv,
-                  q_d, rate_ff):  # fmt: skip
+                  saturated, surf, table, q_d, rate_ff):  # fmt: skip
     """``SlidingModePosition.update`` (4.8–4.22 in NED; see sliding_mode's module docstring):
     writes ``q_d`` and ``rate_ff``, commits ``surf`` and ``saturated`` and returns the thrust
-    (N); returns NaN with nothing changed when an input or the output is not finite."""
+    (N); returns NaN with nothing changed when an input or the output is not finite.
+    ``table``'s first loop vector: the linear drag."""
     total = yaw + yaw_rate + dt
     for i in range(3):
         total += pos[i] + vel[i] + sp_pos[i] + sp_vel[i] + sp_acc[i] + sp_jerk[i]
@@ -184,6 +218,7 @@ def position_step(pos, vel, q, sp_pos, sp_vel, sp_acc, sp_jerk, yaw, yaw_rate, d
         total += q[i]
     if not (math.isfinite(total) and dt > 0.0):
         return math.nan
+    law, scal, drag, _, _, _, _, _, _ = _tables(table)
     mass = scal[SC_MASS]
     vmax = scal[SC_VMAX]
     p = np.empty(3)
@@ -202,8 +237,7 @@ def position_step(pos, vel, q, sp_pos, sp_vel, sp_acc, sp_jerk, yaw, yaw_rate, d
         adapt[i] = not (capped or saturated[i])
     pending = np.empty((4, 3))
     r = np.empty(3)
-    surface_step(p, p_dot, e_dot, dt, adapt, primed, surf, law, scal, fz_c, fz_lab, fz_mf, fz_wn,
-                 fz_wd, fz_inv, pending, r)  # fmt: skip
+    surface_step(p, p_dot, e_dot, dt, adapt, primed, surf, table, pending, r)
     rot = quat_to_dcm(q)
     v_body = np.empty(3)
     for i in range(3):

@@ -237,7 +237,8 @@ class SurfaceChannels:
         self.compiled = tables is not None
         fallback = _kernel_tables(gains, FixedGain(_ONES))
         assert fallback is not None
-        self._tables: tuple[object, ...] = tables if tables is not None else fallback
+        #: The loop's fixed numbers as the kernels take them (``kernels`` module docstring).
+        self.table: np.ndarray = tables if tables is not None else fallback
         self.reset()
 
     def reset(self) -> None:
@@ -288,10 +289,6 @@ class SurfaceChannels:
             self._primed = True
             self._pending = None
 
-    def kernel_args(self) -> tuple[object, ...]:
-        """(primed, state, law, scal, fuzzy tables...) as the kernels take them."""
-        return (self._primed, self._state, *self._tables)
-
     def committed(self) -> None:
         """A kernel committed ``_state`` in place."""
         self._primed = True
@@ -309,9 +306,9 @@ _ONES = (1.0, 1.0, 1.0)
 _NO_FUZZY = FuzzySystem()
 
 
-def _kernel_tables(gains: SurfaceGains, law: object) -> tuple[object, ...] | None:
-    """(law, scal, fuzzy tables...) of ``flightstack.controllers.kernels``; None for a law
-    the kernels do not know."""
+def _kernel_tables(gains: SurfaceGains, law: object) -> np.ndarray | None:
+    """The ``table`` of ``flightstack.controllers.kernels`` for the surface and its law (the
+    loop's own entries left zero); None for a law the kernels do not know."""
     rows = np.zeros((9, 3))
     scal = np.zeros(kn.N_SCAL)
     rows[kn.ROW_SLOPE] = gains.slope
@@ -336,10 +333,17 @@ def _kernel_tables(gains: SurfaceGains, law: object) -> tuple[object, ...] | Non
             rows[kn.ROW_LAYER] = law.boundary_layer
     else:
         return None
-    return (
-        rows, scal, fuzzy.centres, fuzzy._cell_label, fuzzy._out_mf, fuzzy._w_num,
-        fuzzy._w_den, fuzzy._inv_two_var,
-    )  # fmt: skip
+    grid = fuzzy._w_num.shape[0]
+    scal[kn.SC_INV_TWO_VAR] = fuzzy._inv_two_var
+    scal[kn.SC_GRID] = grid
+    table = np.zeros(kn.table_size(grid))
+    table[kn.AT_LAW : kn.AT_SCAL] = rows.ravel()
+    table[kn.AT_SCAL : kn.AT_SCAL + kn.N_SCAL] = scal
+    table[kn.AT_CENTRES : kn.AT_LABELS] = fuzzy.centres
+    table[kn.AT_LABELS : kn.AT_OUT_MF] = fuzzy._cell_label
+    fuzzy_tables = (fuzzy._out_mf.ravel(), fuzzy._w_num, fuzzy._w_den)
+    table[kn.AT_OUT_MF :] = np.concatenate(fuzzy_tables)
+    return table
 
 
 # --- gains -----------------------------------------------------------------------------------
@@ -441,14 +445,11 @@ class SlidingModePosition:
         self.weight_n = airframe.weight_n
         self.gains = gains
         self.surface = SurfaceChannels(gains.position, gains.switching_pos)
-        scal = self.surface.kernel_args()[3]
-        assert isinstance(scal, np.ndarray)
-        scal[kn.SC_MASS] = self.mass_kg
-        scal[kn.SC_VMAX] = gains.max_approach_speed_mps
-        scal[kn.SC_TILT] = gains.max_tilt_rad
-        law, _, *fuzzy = self.surface.kernel_args()[2:]
-        # ``kernels.position_step``'s arguments after the surface state: fixed, so one tuple.
-        self._kernel_constants = (law, scal, self.drag_nspm, *fuzzy)
+        table = self.surface.table  # the loop's own entries (``kernels.position_step``)
+        table[kn.AT_SCAL + kn.SC_MASS] = self.mass_kg
+        table[kn.AT_SCAL + kn.SC_VMAX] = gains.max_approach_speed_mps
+        table[kn.AT_SCAL + kn.SC_TILT] = gains.max_tilt_rad
+        table[kn.AT_VEC_A : kn.AT_VEC_A + 3] = self.drag_nspm
         self.reset()
 
     def reset(self) -> None:
@@ -475,8 +476,7 @@ class SlidingModePosition:
                     estimate.pos_ned_m, estimate.vel_ned_mps, estimate.q_frd_to_ned,
                     setpoint.pos_ned_m, setpoint.vel_ned_mps, setpoint.acc_ned_mps2,
                     setpoint.jerk_ned_mps3, setpoint.yaw_rad, setpoint.yaw_rate_radps, dt_s,
-                    surface._primed, self._saturated, surface._state, *self._kernel_constants,
-                    q_d, rate_ff,
+                    surface._primed, self._saturated, surface._state, surface.table, q_d, rate_ff,
                 )  # fmt: skip
             except TypeError:  # arrays numba cannot take (e.g. object dtype): the reference
                 return self._update_reference(estimate, setpoint, dt_s)
@@ -552,9 +552,9 @@ class SlidingModeAttitude:
         self.rot_drag = np.array(airframe.rotational_drag_nmspr)
         self.gains = gains
         self.surface = SurfaceChannels(gains.attitude, gains.switching_att)
-        law, scal, *fuzzy = self.surface.kernel_args()[2:]
-        # ``kernels.attitude_step``'s arguments after the surface state: fixed, so one tuple.
-        self._kernel_constants = (law, scal, self.inertia, self.rot_drag, *fuzzy)
+        table = self.surface.table  # the loop's own entries (``kernels.attitude_step``)
+        table[kn.AT_VEC_A : kn.AT_VEC_A + 3] = self.inertia
+        table[kn.AT_VEC_B : kn.AT_VEC_B + 3] = self.rot_drag
         self.reset()
 
     def reset(self) -> None:
@@ -576,7 +576,7 @@ class SlidingModeAttitude:
                 ok = kn.attitude_step(  # type: ignore[call-arg]  # numba's stub
                     estimate.q_frd_to_ned, estimate.omega_frd_radps, target.q_frd_to_ned,
                     target.thrust_n, target.body_rate_frd_radps, dt_s, surface._primed,
-                    surface._state, *self._kernel_constants, torque,
+                    surface._state, surface.table, torque,
                 )  # fmt: skip
             except TypeError:  # arrays numba cannot take (e.g. object dtype): the reference
                 return self._update_reference(estimate, target, dt_s)
