@@ -96,7 +96,12 @@ def _views(f):  # type: ignore[no-untyped-def]
 
 @njit(cache=True)
 def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    """[v]x, filled in place (a nested-list ``np.array`` costs ~8 temporary allocations)."""
+    m = np.empty((3, 3))
+    m[0, 0], m[0, 1], m[0, 2] = 0.0, -v[2], v[1]
+    m[1, 0], m[1, 1], m[1, 2] = v[2], 0.0, -v[0]
+    m[2, 0], m[2, 1], m[2, 2] = -v[1], v[0], 0.0
+    return m
 
 
 @njit(cache=True)
