@@ -136,12 +136,35 @@ def _allocate(control, mix, effectiveness, u_min, u_max, speed_max, unallocated)
     return speeds
 
 
+# An ``Allocator``'s numbers live in one float64 buffer (``_views`` splits it) that the
+# compiled call takes whole: each array argument costs a call ~0.1 µs to unbox.
+_AT_SCALE, _AT_CONTROL, _AT_UNALLOCATED, _AT_LIMITS, _AT_MIX = 0, 4, 8, 12, 15
+
+
+def _buffer_size(rotors: int) -> int:
+    return _AT_MIX + 8 * rotors  # the mix (n, 4) and the effectiveness (4, n)
+
+
 @njit(cache=True)
-def _allocate_wrench(thrust, torque, scale, control, mix, effectiveness, u_min, u_max,
-                     speed_max, unallocated, speeds):  # fmt: skip
-    """``_allocate`` of the wrench (thrust N, torques N m) normalised by ``scale`` into
-    ``control``, the speeds into ``speeds``: one compiled call per allocation (an array
+def _views(buffer, rotors):
+    """(scale, control, unallocated, (u_min, u_max, speed_max), mix, effectiveness) of an
+    allocator's buffer, as views."""
+    at_effectiveness = _AT_MIX + 4 * rotors
+    return (
+        buffer[_AT_SCALE:_AT_CONTROL], buffer[_AT_CONTROL:_AT_UNALLOCATED],
+        buffer[_AT_UNALLOCATED:_AT_LIMITS], buffer[_AT_LIMITS:_AT_MIX],
+        buffer[_AT_MIX:at_effectiveness].reshape((rotors, 4)),
+        buffer[at_effectiveness:at_effectiveness + 4 * rotors].reshape((4, rotors)),
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def _allocate_wrench(thrust, torque, buffer, speeds):
+    """``_allocate`` of the wrench (thrust N, torques N m) normalised by the buffer's scale
+    into its control, the speeds into ``speeds``: one compiled call per allocation (an array
     returned to Python costs more than one passed in)."""
+    scale, control, unallocated, limits, mix, effectiveness = _views(buffer, speeds.shape[0])
+    u_min, u_max, speed_max = limits[0], limits[1], limits[2]
     control[0] = thrust * scale[0]
     for k in range(3):
         control[1 + k] = torque[k] * scale[1 + k]
@@ -188,17 +211,16 @@ class Allocator:
         mix = np.linalg.inv(effectiveness)
         n = mix.shape[0]
         roll_pitch = math.sqrt(max(mix[:, 1] @ mix[:, 1], mix[:, 2] @ mix[:, 2]) / (n / 2.0))
-        # Physical units per normalised unit of each axis, as PX4 normalises its mix.
-        self._scale = np.array(
-            [np.mean(np.abs(mix[:, 0])), roll_pitch, roll_pitch, np.max(mix[:, 3])]
+        self._buffer = np.zeros(_buffer_size(n))
+        self._scale, self._control, self._unallocated, limits, self._mix, self._effectiveness = (
+            _views(self._buffer, n)
         )
-        self._mix = np.ascontiguousarray(mix / self._scale)
-        self._effectiveness = np.ascontiguousarray(effectiveness * self._scale[:, None])
-        self._u_min = (airframe.rotor_speed_min_radps / speed_max) ** 2
-        self._u_max = 1.0
-        self._speed_max = speed_max
-        self._control = np.zeros(4)
-        self._unallocated = np.zeros(4)
+        # Physical units per normalised unit of each axis, as PX4 normalises its mix.
+        self._scale[:] = (np.mean(np.abs(mix[:, 0])), roll_pitch, roll_pitch, np.max(mix[:, 3]))
+        self._mix[:, :] = mix / self._scale
+        self._effectiveness[:, :] = effectiveness * self._scale[:, None]
+        # u_min, u_max, the speed at u = 1
+        limits[:] = ((airframe.rotor_speed_min_radps / speed_max) ** 2, 1.0, speed_max)
 
     @property
     def normalised_unit(self) -> np.ndarray:
@@ -214,11 +236,7 @@ class Allocator:
         if type(torque_frd_nm) is not np.ndarray or torque_frd_nm.dtype is not _F64:
             torque_frd_nm = np.asarray(torque_frd_nm, dtype=float)
         speeds = np.empty(self._mix.shape[0])
-        _allocate_wrench(
-            float(thrust_n), torque_frd_nm, self._scale, self._control, self._mix,
-            self._effectiveness, self._u_min, self._u_max, self._speed_max, self._unallocated,
-            speeds,
-        )  # fmt: skip
+        _allocate_wrench(float(thrust_n), torque_frd_nm, self._buffer, speeds)
         return speeds
 
     @property
