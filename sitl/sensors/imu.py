@@ -82,27 +82,35 @@ class _BiasedWhiteNoise:
         tau_s: float,
         turn_on_sigma: float,
         rate_hz: float,
+        state: np.ndarray | None = None,
     ) -> None:
+        """``state``: the (9,) array to keep the bias, turn-on bias and constants in (views
+        of it, in that order: ``_NOISE_*``), e.g. a slice of the IMU's buffer."""
         self._rng = rng
         self._sigma_white = density * math.sqrt(rate_hz)  # σ_d = σ_c / √Δt_nominal
         self._random_walk = random_walk
         self._tau_s = tau_s
         self._turn_on_sigma = turn_on_sigma
+        state = np.zeros(_NOISE_SIZE) if state is None else state
+        self.bias = state[_NOISE_BIAS]
+        self._turn_on = state[_NOISE_TURN_ON]
         # (σ_white, random walk, τ) for the compiled path (``_one_reading``).
-        self.constants = np.array([self._sigma_white, random_walk, tau_s])
+        self.constants = state[_NOISE_CONSTANTS]
+        self.constants[:] = (self._sigma_white, random_walk, tau_s)
         self.reset()
 
     def reset(self) -> None:
-        self.bias = np.zeros(3)
+        self.bias[:] = 0.0
         # Drawn at the first sample, not here, so reset() consumes no random numbers.
-        self._turn_on: np.ndarray | None = None
+        self.turn_on_drawn = False
 
     def add_to(self, sums: np.ndarray, count: int, dt_s: float, out: np.ndarray) -> None:
         """``out`` = ``sums / count`` plus this sample's noise: white noise, the turn-on bias
         and the bias after ``dt_s`` (drawn from the generator in that order, as ever)."""
         rng = self._rng
-        if self._turn_on is None:
-            self._turn_on = self._turn_on_sigma * rng.standard_normal(3)
+        if not self.turn_on_drawn:
+            self._turn_on[:] = self._turn_on_sigma * rng.standard_normal(3)
+            self.turn_on_drawn = True
         phi = 1.0
         sigma_bd = 0.0
         bias_normals = _NO_DRAWS
@@ -118,6 +126,13 @@ class _BiasedWhiteNoise:
 
 
 _NO_DRAWS = np.empty(0)
+# A ``_BiasedWhiteNoise``'s state: bias, turn-on bias, (σ_white, random walk, τ).
+_NOISE_BIAS, _NOISE_TURN_ON, _NOISE_CONSTANTS = slice(0, 3), slice(3, 6), slice(6, 9)
+_NOISE_SIZE = 9
+# The IMU's buffer, which its compiled reading takes whole (``_both_readings``): the sums
+# offered (specific force, rate), then the gyro's and the accelerometer's noise state.
+_AT_SUMS, _AT_GYRO, _AT_ACCEL = 0, 6, 6 + _NOISE_SIZE
+_IMU_BUFFER_SIZE = _AT_ACCEL + _NOISE_SIZE
 
 
 @njit(cache=True)
@@ -144,6 +159,7 @@ class Imu:
         self._clock = SampleClock(rate_hz)
         self.rate_hz = self._clock.rate_hz
         n = self.noise
+        self._buffer = np.zeros(_IMU_BUFFER_SIZE)
         # Gyro first, then accel: a fixed order keeps runs replayable from the seed.
         self._gyro = _BiasedWhiteNoise(
             rng,
@@ -152,6 +168,7 @@ class Imu:
             n.gyro_bias_correlation_time_s,
             n.gyro_turn_on_bias_sigma_radps,
             self.rate_hz,
+            self._buffer[_AT_GYRO:_AT_ACCEL],
         )
         self._accel = _BiasedWhiteNoise(
             rng,
@@ -160,8 +177,10 @@ class Imu:
             n.accel_bias_correlation_time_s,
             n.accel_turn_on_bias_sigma_mps2,
             self.rate_hz,
+            self._buffer[_AT_ACCEL:],
         )
-        self._sums = np.zeros(6)  # specific force and rate offered since the last sample
+        # Specific force and rate offered since the last sample.
+        self._sums = self._buffer[_AT_SUMS:_AT_GYRO]
         self._offered = 0
 
     @property
@@ -215,24 +234,28 @@ class Imu:
         gyro, accel = np.empty(3), np.empty(3)
         g, a = self._gyro, self._accel
         rng = g._rng
-        if g._turn_on is None or a._turn_on is None or rng is not a._rng:
+        if not (g.turn_on_drawn and a.turn_on_drawn) or rng is not a._rng:
             g.add_to(sums[3:], self._offered, dt, gyro)  # gyro first: the draws' order
             a.add_to(sums[:3], self._offered, dt, accel)
         else:  # the usual case: both sensors' draws in a row, one compiled call
             normals = rng.standard_normal(12 if dt > 0.0 else 6)
-            _both_readings(sums, self._offered, dt, g.bias, g._turn_on, g.constants,
-                           a.bias, a._turn_on, a.constants, normals, gyro, accel)  # fmt: skip
+            _both_readings(self._buffer, self._offered, dt, normals, gyro, accel)
         sums.fill(0.0)
         self._offered = 0
         return ImuSample(float(time_s), accel, gyro)
 
 
 @njit(cache=True)
-def _both_readings(sums, count, dt_s, gyro_bias, gyro_turn_on, gyro_constants, accel_bias,
-                   accel_turn_on, accel_constants, normals, gyro, accel):  # type: ignore[no-untyped-def]  # fmt: skip
-    """``Imu.read``'s two ``add_to`` calls in one: ``sums`` is (accel, gyro) summed over
-    ``count`` steps, ``normals`` the draws in their order (gyro bias, gyro white, accel bias,
-    accel white; no bias draws when ``dt_s`` is 0), constants as ``_BiasedWhiteNoise``'s."""
+def _both_readings(buffer, count, dt_s, normals, gyro, accel):  # type: ignore[no-untyped-def]
+    """``Imu.read``'s two ``add_to`` calls in one, on the IMU's buffer: its sums are
+    (accel, gyro) summed over ``count`` steps, then come the gyro's and the accelerometer's
+    noise state (``_NOISE_*``); ``normals`` are the draws in their order (gyro bias, gyro
+    white, accel bias, accel white; no bias draws when ``dt_s`` is 0)."""
+    sums = buffer[_AT_SUMS:_AT_GYRO]
+    g = buffer[_AT_GYRO:_AT_ACCEL]
+    a = buffer[_AT_ACCEL:_IMU_BUFFER_SIZE]
+    gyro_bias, gyro_turn_on, gyro_constants = g[0:3], g[3:6], g[6:9]
+    accel_bias, accel_turn_on, accel_constants = a[0:3], a[3:6], a[6:9]
     per = 6 if dt_s > 0.0 else 3
     _one_reading(sums[3:], count, dt_s, gyro_bias, gyro_turn_on, gyro_constants,
                  normals[:per], gyro)  # fmt: skip
