@@ -162,13 +162,14 @@ def centroid_weights(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 @njit(cache=True)
-def _centroid(level, out_mf, w_num, w_den):
-    """Centroid of the aggregated set max_k min(level[k], μ_k(y)) on the output grid.
+def _centroid(level, out_mf, w_num, w_den, agg):
+    """Centroid of the aggregated set max_k min(level[k], μ_k(y)) on the output grid,
+    aggregated in ``agg`` (G; scratch, overwritten).
 
     The aggregation runs label by label over the whole grid (a loop the compiler
     vectorises); max and min are exact, so the order changes no bit of the result."""
     grid_n = w_num.shape[0]
-    agg = np.zeros(grid_n)
+    agg[:] = 0.0
     for k in range(level.shape[0]):
         lk = level[k]
         mf = out_mf[k]
@@ -197,6 +198,7 @@ def _mamdani(s, sd, centres, inv_two_var, cell_label, out_mf, lo, hi, w_num, w_d
     mu_sd = np.empty(n)
     level = np.empty(n)
     level_reflected = np.empty(n)
+    agg = np.empty(w_num.shape[0])  # the centroids' scratch: one allocation, not one each
     for b in range(s.shape[0]):
         sb = min(max(s[b], lo), hi)
         sdb = min(max(sd[b], lo), hi)
@@ -215,6 +217,6 @@ def _mamdani(s, sd, centres, inv_two_var, cell_label, out_mf, lo, hi, w_num, w_d
                     k = int(cell_label[(n - 1 - i) * n + (n - 1 - j)])
                     if w > level_reflected[k]:
                         level_reflected[k] = w
-        out[b] = _centroid(level, out_mf, w_num, w_den)
+        out[b] = _centroid(level, out_mf, w_num, w_den, agg)
         if odd:
-            out[b] = 0.5 * (out[b] - _centroid(level_reflected, out_mf, w_num, w_den))
+            out[b] = 0.5 * (out[b] - _centroid(level_reflected, out_mf, w_num, w_den, agg))
