@@ -583,16 +583,17 @@ class Commander:
         else:
             self._landed_since_s = None
 
-        # Auto-disarm (Commander.cpp: _auto_disarm_landed hysteresis).
-        t_land = self.params.get_float("COM_DISARM_LAND")
-        t_prflt = self.params.get_float("COM_DISARM_PRFLT")
+        # Auto-disarm (Commander.cpp: _auto_disarm_landed hysteresis); each timeout is read
+        # only while its timer runs, not every cycle.
         if self.taken_off:
-            if t_land > 0.0 and self._landed_since_s is not None:
-                if time_s - self._landed_since_s >= t_land:
+            if self._landed_since_s is not None:
+                t_land = self.params.get_float("COM_DISARM_LAND")
+                if t_land > 0.0 and time_s - self._landed_since_s >= t_land:
                     self._disarm(time_s, "landing")
                     return
-        elif t_prflt > 0.0 and self.armed_time_s is not None:
-            if time_s - self.armed_time_s >= t_prflt:
+        elif self.armed_time_s is not None:
+            t_prflt = self.params.get_float("COM_DISARM_PRFLT")
+            if t_prflt > 0.0 and time_s - self.armed_time_s >= t_prflt:
                 self._disarm(time_s, "auto preflight disarming")
                 return
 
