@@ -145,7 +145,7 @@ def _buffer_size(rotors: int) -> int:
     return _AT_MIX + 8 * rotors  # the mix (n, 4) and the effectiveness (4, n)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _views(buffer, rotors):
     """(scale, control, unallocated, (u_min, u_max, speed_max), mix, effectiveness) of an
     allocator's buffer, as views."""

@@ -60,7 +60,7 @@ def table_size(grid_points: int) -> int:
     return AT_OUT_MF + (N_FUZZY_SETS + 2) * grid_points
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _tables(table):
     """The views of a loop's ``table`` (module docstring): law, scal, the two loop vectors,
     then the fuzzy centres, cell labels, output memberships, w_num and w_den."""

@@ -78,12 +78,13 @@ _AT_F = _AT_P + N_ERR * N_ERR
 _FILTER_SIZE = _AT_F + N_ERR * N_ERR
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _views(f):  # type: ignore[no-untyped-def]
     """The filter buffer's arrays, as views: position, velocity, attitude, gyro bias,
     accelerometer bias, the gyro summed since the last output, the body-rate output, the
     output time constants (pos, vel, att), the output offsets (3, 3; rows pos, vel, att),
-    the process noise per second (16), the covariance P and the transition F (16, 16)."""
+    the process noise per second (16), the covariance P and the transition F (16, 16).
+    Inlined into the kernels, so that the views a kernel leaves unused cost it little."""
     n = N_ERR
     return (
         f[_AT_POS:_AT_POS + 3], f[_AT_VEL:_AT_VEL + 3], f[_AT_Q:_AT_Q + 4],
