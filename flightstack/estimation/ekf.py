@@ -457,6 +457,9 @@ class Ekf:
     older than the last accepted from its sensor or more than ``max_measurement_lag_s`` from
     the filter time (``stats.rejected_stale``). Until initialised (the first IMU, mag and
     GNSS samples, or ``initialize``), ``state`` is the raw measurements' state.
+
+    ``pos_ned_m``, ``vel_ned_mps``, ``q_frd_to_ned``, the biases and ``P`` are views of the
+    buffer the kernels work on: write into them (``ekf.P[:] = ...``), never rebind them.
     """
 
     def __init__(
