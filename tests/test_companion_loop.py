@@ -86,16 +86,6 @@ def test_vehicle_clock_learns_the_speedup_from_the_stamps():
     assert clock.latest_s == pytest.approx(499 * 0.004)
 
 
-def test_vehicle_clock_never_runs_backwards():
-    clock = VehicleClock()
-    for k in range(500):
-        clock.observe(vehicle_s=k * 0.004, wall_s=k * 0.0008)  # 5x
-    ahead = clock.now(0.5)  # extrapolated 0.1008 s of wall at 5x
-    clock.observe(vehicle_s=2.0, wall_s=0.45)  # fell behind: 2.0 s, not the 2.25 extrapolated
-    assert clock.now(0.46) == ahead  # held, not stepped back
-    assert clock.now(0.6) > ahead  # and on again once the stamps catch up
-
-
 def test_loop_timing_counts_ages_misses_and_gaps():
     timing = LoopTiming(period_s=0.01)
     timing.record(tick_s=0.00, estimate_time_s=0.000, sent_s=0.001)

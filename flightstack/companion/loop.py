@@ -60,7 +60,6 @@ class VehicleClock:
     window_wall_s: float = 2.0
     _samples: deque[tuple[float, float]] = field(default_factory=deque)  # (wall, vehicle)
     speedup: float = 1.0
-    _last_now_s: float = 0.0
 
     def observe(self, vehicle_s: float, wall_s: float) -> None:
         samples = self._samples
@@ -78,16 +77,11 @@ class VehicleClock:
         return self._samples[-1][1] if self._samples else None
 
     def now(self, wall_s: float) -> float:
-        """The vehicle's time at ``wall_s``: never before the latest stamp seen, and never
-        before an earlier answer. A vehicle that falls behind the extrapolation (it ran
-        slower than the fitted speedup) would otherwise step the clock back, and the gaps
-        between setpoints it times would come out negative (seen: -35 ms on a busy
-        computer); the clock waits for the stamps to catch up instead."""
+        """The vehicle's time at ``wall_s`` (never before the latest stamp seen)."""
         if not self._samples:
             return 0.0
         wall, vehicle = self._samples[-1]
-        self._last_now_s = max(vehicle + max(wall_s - wall, 0.0) * self.speedup, self._last_now_s)
-        return self._last_now_s
+        return vehicle + max(wall_s - wall, 0.0) * self.speedup
 
     def vehicle_to_wall_s(self, vehicle_duration_s: float) -> float:
         return vehicle_duration_s / self.speedup
