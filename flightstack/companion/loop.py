@@ -77,7 +77,11 @@ class VehicleClock:
         return self._samples[-1][1] if self._samples else None
 
     def now(self, wall_s: float) -> float:
-        """The vehicle's time at ``wall_s`` (never before the latest stamp seen)."""
+        """The vehicle's time at ``wall_s`` (never before the latest stamp seen). When a new
+        stamp shows that the extrapolation ran ahead (the vehicle ran slower than the fitted
+        speedup), the answer steps back and a gap between two setpoints can come out
+        negative. Holding the clock instead was tried: it kept it ahead, so the next
+        estimates looked old (a survey: 98.3 % within one period, where 99.98 % is usual)."""
         if not self._samples:
             return 0.0
         wall, vehicle = self._samples[-1]
