@@ -191,10 +191,10 @@ def read_flight_csv(path: str | Path) -> dict[str, np.ndarray]:
     except StopIteration:
         raise ValueError(f"{file}: empty flight log") from None
     rows = list(reader)
-    short = next((k for k, r in enumerate(rows) if len(r) != len(header)), None)
-    if short is not None:
+    ragged = next((k for k, r in enumerate(rows) if len(r) != len(header)), None)
+    if ragged is not None:
         raise ValueError(
-            f"{file}: row {short + 2} has {len(rows[short])} fields, the header {len(header)}"
+            f"{file}: row {ragged + 2} has {len(rows[ragged])} fields, the header {len(header)}"
         )
     missing = [c for c in ("time_s", "phase", "ref_n", "est_n") if c not in header]
     if missing:
