@@ -23,7 +23,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from mission.cnn import ARCHITECTURES, INPUT_PX, CnnError, ImageError, WeightsError, build_model
+from mission.cnn import ARCHITECTURES, INPUT_PX, build_model
+from mission.errors import CnnError, ImageError, WeightsError
 from mission.weights_catalog import DEFAULT_WEIGHTS
 
 #: Tiles per forward pass. The networks run their convolutions on ``FEATURE_CHUNK`` tiles

@@ -22,24 +22,14 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from mission.errors import WeightsError
+
 #: Side of the square RGB input (pixels), thesis §5.5.2.
 INPUT_PX = 128
 #: The class indices of the two outputs.
 CLASS_NAMES = ("no_locust", "locust")
 #: Tiles per convolution pass at inference (no autograd); the dense layer takes the batch.
 FEATURE_CHUNK = 4
-
-
-class CnnError(ValueError):
-    """Bad input to the locust classifier: an image, a weights file, a tile batch."""
-
-
-class WeightsError(CnnError):
-    """Missing, corrupt or mismatched weights."""
-
-
-class ImageError(CnnError):
-    """A file that is not a readable image, or an image of an unusable shape."""
 
 
 def max_pool2(x: torch.Tensor) -> torch.Tensor:

@@ -1,6 +1,7 @@
 """Locust-detection subcommands (``mission train``, ``classify``, ``detect``).
 
-torch and the detector are imported by the handlers, not here: every ``mission`` command
+torch and the detector are imported by the handlers, not here (the errors and the weights'
+names come from torch-free modules): every ``mission`` command
 builds this parser, and ``mission upload`` need not wait the seconds torch takes to load.
 """
 
@@ -18,6 +19,7 @@ import numpy as np
 from flightstack.camera import DEFAULT_CAMERA, Camera, CameraError
 from flightstack.geodetic import DEFAULT_HOME, Home
 from flightstack.option_types import seed
+from mission.errors import CnnError, DetectionError
 from mission.weights_catalog import ARCHITECTURE_NAMES, DEFAULT_WEIGHTS, WEIGHTS_DIR
 
 #: Training data defaults of the shipped weights (seeds disjoint from the benchmark's).
@@ -94,7 +96,6 @@ def _set_threads(threads: int) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from mission.cnn import CnnError
     from mission.training import (
         TrainConfig,
         plot_confusion,
@@ -177,7 +178,6 @@ def _train(args: argparse.Namespace) -> int:
 
 def _classify(args: argparse.Namespace) -> int:
     from mission.classifier import Classifier, load_image
-    from mission.cnn import CnnError
 
     _set_threads(args.threads)
     try:
@@ -201,8 +201,6 @@ def _classify(args: argparse.Namespace) -> int:
 
 
 def _camera_from_record(record: Any) -> Camera:
-    from mission.detection import DetectionError
-
     model = getattr(record, "camera_model", None)
     if callable(model):
         try:
@@ -216,10 +214,8 @@ def _camera_from_record(record: Any) -> Camera:
 
 def _detect(args: argparse.Namespace) -> int:
     from mission.classifier import Classifier
-    from mission.cnn import CnnError
     from mission.detection import (
         DEFAULT_LINK_M,
-        DetectionError,
         FrameDetector,
         OnlineDetector,
         split_detections,
@@ -292,8 +288,6 @@ def _detect(args: argparse.Namespace) -> int:
 
 
 def _home_of(records: list[Any]) -> Home:
-    from mission.detection import DetectionError
-
     home = getattr(records[0], "home", None) if records else None
     if isinstance(home, dict):
         try:
@@ -304,8 +298,6 @@ def _home_of(records: list[Any]) -> Home:
 
 
 def _truth_polygons(path: Path, home: Home) -> list[np.ndarray]:
-    from mission.detection import DetectionError
-
     try:
         from sitl.world import read_ground_truth
     except ImportError as exc:

@@ -42,7 +42,8 @@ from shapely.ops import unary_union
 from flightstack.camera import DEFAULT_CAMERA, Camera, ground_points_ned
 from flightstack.geodetic import DEFAULT_HOME, Home, geodetic_to_ned, ned_to_geodetic
 from mission.classifier import DEFAULT_BATCH, Classifier, load_image
-from mission.cnn import INPUT_PX, CnnError
+from mission.cnn import INPUT_PX
+from mission.errors import CnnError, DetectionError
 
 #: Positive footprints closer than this (m) belong to one patch.
 DEFAULT_LINK_M = 0.5
@@ -52,10 +53,6 @@ MIN_SUPPORT_TILES = 2
 MIN_PEAK_CONFIDENCE = 0.9
 #: Confidence of an unsupported (point) detection, relative to its tile's.
 POINT_CONFIDENCE_FACTOR = 0.5
-
-
-class DetectionError(CnnError):
-    """A frame or capture record that cannot be processed; the message names it."""
 
 
 @dataclass(frozen=True)

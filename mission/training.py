@@ -32,7 +32,8 @@ from torch import nn
 from tqdm import tqdm
 
 from mission.classifier import Classifier, WeightsMetadata, save_weights, tiles_to_tensor
-from mission.cnn import INPUT_PX, CnnError, build_model
+from mission.cnn import INPUT_PX, build_model
+from mission.errors import CnnError
 
 #: Quality of the survey camera's JPEGs, which keep full chroma (4:4:4): as
 #: sitl.world.capture's, not imported (training on other data needs no simulator).

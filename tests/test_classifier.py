@@ -9,7 +9,8 @@ import pytest
 import torch
 
 from mission.classifier import Classifier, load_image, resize_to_input
-from mission.cnn import ARCHITECTURES, CnnError, ImageError, ThesisCNN, WeightsError
+from mission.cnn import ARCHITECTURES, ThesisCNN
+from mission.errors import CnnError, ImageError, WeightsError
 from mission.weights_catalog import ARCHITECTURE_NAMES, DEFAULT_WEIGHTS, THESIS_WEIGHTS
 from sitl.world import render_tiles
 

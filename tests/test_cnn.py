@@ -10,13 +10,12 @@ from mission.classifier import Classifier, tiles_to_tensor
 from mission.cnn import (
     FEATURE_CHUNK,
     INPUT_PX,
-    CnnError,
     ThesisCNN,
-    WeightsError,
     build_model,
     max_pool2,
     multiply_adds_per_tile,
 )
+from mission.errors import CnnError, WeightsError
 from mission.training import (
     TrainConfig,
     apply_dihedral,
