@@ -59,7 +59,7 @@ class VehicleServer:
         self.stats = ServerStats()
         self.missions = [MissionServer(sim.autopilot.mission, link.mav) for link in links]
         self._reached: list[tuple[int, int]] = []  # (seq, repeats left)
-        self._statustext_id = 0  # of the last long text sent in chunks
+        self._statustext_id = 0  # the last STATUSTEXT chunk id handed out
         self.items_reached: list[int] = []  # every MISSION_ITEM_REACHED announced, in order
         self._param_queue: list[tuple[Link, int]] = []
         # Per link: the (mag, baro) sample times its last HIGHRES_IMU reported.
@@ -221,10 +221,12 @@ class VehicleServer:
         sim = self.sim
         autopilot = sim.autopilot
         events_out = []
-        for text in autopilot.pop_events():
-            if len(text.text.encode("utf-8")) > telemetry.STATUSTEXT_CHUNK_BYTES:
-                self._statustext_id = self._statustext_id % 0xFFFF + 1  # 1..65535
-            events_out += telemetry.statustexts(int(text.severity), text.text, self._statustext_id)
+        for notice in autopilot.pop_events():
+            # Each text its own chunk id (1..65535), used only if it needs chunks.
+            self._statustext_id = self._statustext_id % 0xFFFF + 1
+            events_out += telemetry.statustexts(
+                int(notice.severity), notice.text, self._statustext_id
+            )
         changed = False
         if autopilot.nav_events:
             for event in autopilot.nav_events:

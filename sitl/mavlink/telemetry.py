@@ -447,9 +447,9 @@ def statustexts(severity: int, text: str, chunk_id: int = 1) -> list[MAVLink_mes
     and QGC and MAVSDK join them; the last chunk ends in a NUL (an empty chunk if the text
     fills the one before, so that the receiver knows it has them all)."""
     raw = text.encode("utf-8")
-    if len(raw) <= STATUSTEXT_CHUNK_BYTES:
-        return [M.MAVLink_statustext_message(severity, raw, 0, 0)]
     n = STATUSTEXT_CHUNK_BYTES
+    if len(raw) <= n:
+        return [M.MAVLink_statustext_message(severity, raw, 0, 0)]
     pieces = [raw[k : k + n] for k in range(0, len(raw), n)]
     if len(pieces[-1]) == n:
         pieces.append(b"")
