@@ -145,7 +145,7 @@ def test_with_no_arm_the_companion_waits_for_someone_else_to_arm():
     assert vehicle.sim.autopilot.commander.mode is FlightMode.AUTO_LOITER
 
 
-def test_a_bursts_setpoint_waits_only_for_its_imu_samples_and_every_aiding_one_is_fused():
+def test_a_bursts_setpoint_waits_only_for_its_imu_samples_and_every_correction_is_fused():
     config = FlightConfig(job=SHORT, health=QUICK_HEALTH)
     p, vehicle, _events = pilot(config)
     vehicle.cycles_per_receive = 3  # three IMU samples per batch, as after a stall
@@ -158,8 +158,10 @@ def test_a_bursts_setpoint_waits_only_for_its_imu_samples_and_every_aiding_one_i
 
     def decode_and_count(m):
         out = decode(m)
-        if out is not None and out[1] is not None and p.loop is not None:
-            trace.append("decoded")
+        if out is not None and p.loop is not None:
+            trace.append("imu")
+            if out[1] is not None:
+                trace.append("decoded")
         return out
 
     p.imu.decode = decode_and_count
@@ -172,6 +174,8 @@ def test_a_bursts_setpoint_waits_only_for_its_imu_samples_and_every_aiding_one_i
         def update_and_trace(readings):
             if readings.mag is not None or readings.baro is not None:
                 trace.append("fused")
+            if readings.gps is not None:
+                trace.append("gps")
             update(readings)
 
         estimator.update = update_and_trace
@@ -180,7 +184,7 @@ def test_a_bursts_setpoint_waits_only_for_its_imu_samples_and_every_aiding_one_i
     assert result.outcome == "completed"
     assert trace.count("fused") == trace.count("decoded") > 500
     batch: list[str] = []
-    checked = 0
+    checked = gps_checked = 0
     for event in trace:
         if event != "end":
             batch.append(event)
@@ -188,5 +192,11 @@ def test_a_bursts_setpoint_waits_only_for_its_imu_samples_and_every_aiding_one_i
         if "send" in batch and "fused" in batch:
             assert batch.index("fused") > batch.index("send")  # the setpoint left first
             checked += 1
+        if "send" in batch:
+            sent = batch.index("send")
+            last_imu = max(i for i, e in enumerate(batch[:sent]) if e == "imu")
+            assert "gps" not in batch[last_imu:sent]  # the fix after the IMU sample waits
+            gps_checked += "gps" in batch[sent:]
         batch = []
     assert checked > 200
+    assert gps_checked > 20

@@ -231,6 +231,14 @@ class FlightResult:
 EventSink = Callable[[str, dict[str, Any]], None]
 
 
+def _last_imu_index(messages: list[Message]) -> int:
+    """The index of the batch's last HIGHRES_IMU, or -1."""
+    for index in range(len(messages) - 1, -1, -1):
+        if messages[index].get_type() == "HIGHRES_IMU":
+            return index
+    return -1
+
+
 def _no_events(event: str, fields: dict[str, Any]) -> None:
     return None
 
@@ -298,11 +306,19 @@ class Pilot:
         # The messages are stamped at their arrival, not after they waited to be read: the
         # vehicle clock, and each setpoint's estimate age, count the wait.
         arrival = self.link.arrival_wall_s if messages else None
-        for message in messages:
+        # The tick runs right after the batch's last IMU sample: what follows it in the
+        # batch (that cycle's GNSS fix, the true state, status) is handled after the
+        # setpoint has left, still before any later prediction, so the filter sees every
+        # sample in order and only the setpoint stops waiting for a fix's correction.
+        last_imu = _last_imu_index(messages)
+        for index, message in enumerate(messages):
             self._handle(message, wall if arrival is None else arrival)
             if self._tap is not None:
                 self._tap.append(message)
-        self._tick()
+            if index == last_imu:
+                self._tick()
+        if last_imu < 0:
+            self._tick()
         if self._aiding:
             self._fuse_aiding()
         if self.supervising:
@@ -311,9 +327,9 @@ class Pilot:
     def _fuse_aiding(self) -> None:
         """The batch's magnetometer and barometer samples, after its tick: a batch's setpoint
         waits only for the IMU predictions (a burst after a stall carries a dozen samples,
-        each correction 5-30 µs). GNSS stays in order: at RTK accuracy (σ 1 cm) a fix fused
-        even 4 ms late would be off by 2 cm at 5 m/s, where heading and baro height (σ
-        0.15 m) barely change within a batch."""
+        each correction 5-30 µs). GNSS stays in order (``pump``): at RTK accuracy (σ 1 cm)
+        a fix fused even 4 ms late would be off by 2 cm at 5 m/s, where heading and baro
+        height (σ 0.15 m) barely change within a batch."""
         loop = self.loop
         if loop is not None:
             for readings in self._aiding:
