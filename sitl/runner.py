@@ -54,18 +54,21 @@ class VehicleRunner:
     def run(self, until: Callable[[], bool], timeout_sim_s: float) -> RunReport:
         """Step until ``until()`` is true or ``timeout_sim_s`` of simulation time passed."""
         started = time.perf_counter()
-        end = self.sim.time_s + timeout_sim_s
-        while self.sim.time_s < end and not until():
-            self.server.poll()
-            self.sim.cycle()
-            self.server.publish()
-            lag = self.pacer.wait_until(self.sim.time_s)
+        sim, server, pacer = self.sim, self.server, self.pacer
+        now_s = sim.time_s  # only ``sim.cycle`` moves it: read once a cycle (250 Hz)
+        end = now_s + timeout_sim_s
+        while now_s < end and not until():
+            server.poll()
+            sim.cycle()
+            server.publish()
+            now_s = sim.time_s
+            lag = pacer.wait_until(now_s)
             self.lag_max_s = max(self.lag_max_s, lag)
             if lag > REANCHOR_LAG_S:
                 # Late by more than a few cycles: carry on from now rather than sprint,
                 # which would send the clients a burst of stale telemetry.
-                self.pacer.restart(self.sim.time_s)
-        return RunReport(self.sim.time_s, time.perf_counter() - started, self.lag_max_s)
+                pacer.restart(now_s)
+        return RunReport(sim.time_s, time.perf_counter() - started, self.lag_max_s)
 
 
 @dataclass

@@ -97,6 +97,8 @@ class LoopbackTransport:
             self.other.inbox.append((data, self.name))
 
     def receive(self) -> list[tuple[bytes, Address]]:
+        if not self.inbox:  # the usual poll (250 Hz per link): nothing came
+            return []
         datagrams = list(self.inbox)
         self.inbox.clear()
         return datagrams

@@ -90,39 +90,38 @@ class Magnetometer:
             return None  # nothing to read: the truth is checked only when it is used
         q = np.asarray(truth.q_frd_to_ned, dtype=float)
         # One sum: finite iff every component is (a unit quaternion cannot overflow it).
-        if q.shape != (4,) or not math.isfinite(q[0] + q[1] + q[2] + q[3]):
+        # ``tolist``: plain floats, one call for the four (the same sum as of their scalars).
+        if q.shape != (4,) or not math.isfinite(sum(q.tolist())):
             raise ValueError(f"truth.q_frd_to_ned must be a finite 4-vector, got {q!r}")
         n = self.noise
         phi = 1.0
         sigma_bd = 0.0
-        bias_normals = _NO_DRAWS
         if dt > 0.0:
             tau = n.bias_correlation_time_s
             phi = math.exp(-dt / tau)
             sigma_bd = n.bias_random_walk_ga_rthz_per_s * math.sqrt(
                 tau / 2.0 * -math.expm1(-2.0 * dt / tau)
             )
-            bias_normals = self._rng.standard_normal(3)
-        white_normals = self._rng.standard_normal(3)
+        # The bias draws (after a time step) then the white noise's, in one draw: the same
+        # numbers in the same order as two.
+        normals = self._rng.standard_normal(6 if dt > 0.0 else 3)
         self.bias_frd_ga = bias = self.bias_frd_ga.copy()  # a new array, as ever
         field = np.empty(3)
-        _reading(q, self.field_ned_ga, bias, phi, sigma_bd, bias_normals, self._hard_iron,
-                 self._sigma_white, white_normals, field)  # fmt: skip
+        _reading(q, self.field_ned_ga, bias, phi, sigma_bd, normals, self._hard_iron,
+                 self._sigma_white, field)  # fmt: skip
         return MagSample(float(time_s), field)
 
 
-_NO_DRAWS = np.empty(0)
-
-
 @njit(cache=True)
-def _reading(q, field_ned, bias, phi, sigma_bd, bias_normals, hard_iron, sigma_white,
-             white_normals, out):  # type: ignore[no-untyped-def]  # fmt: skip
-    """``Magnetometer.sample``'s arithmetic in one call, in place on ``bias`` and ``out``: the
-    bias b = φ b + σ_bd n when ``bias_normals`` holds draws, then the field rotated into the
-    body plus b, the hard iron and white noise σ_w n."""
-    if bias_normals.shape[0] > 0:
+def _reading(q, field_ned, bias, phi, sigma_bd, normals, hard_iron, sigma_white, out):  # type: ignore[no-untyped-def]  # fmt: skip
+    """``Magnetometer.sample``'s arithmetic in one call, in place on ``bias`` and ``out``: with
+    six ``normals``, first the bias b = φ b + σ_bd n on the first three; then the field rotated
+    into the body plus b, the hard iron and white noise σ_w n on the last three."""
+    white = normals
+    if normals.shape[0] > 3:
         for i in range(3):
-            bias[i] = phi * bias[i] + sigma_bd * bias_normals[i]
+            bias[i] = phi * bias[i] + sigma_bd * normals[i]
+        white = normals[3:]
     field = rotate_world_to_body(q, field_ned)
     for i in range(3):
-        out[i] = ((field[i] + bias[i]) + hard_iron[i]) + sigma_white * white_normals[i]
+        out[i] = ((field[i] + bias[i]) + hard_iron[i]) + sigma_white * white[i]

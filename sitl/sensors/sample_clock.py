@@ -39,28 +39,35 @@ class SampleClock:
 
     def tick(self, time_s: float) -> float | None:
         """Return the time since the previous sample (0.0 for the first) if due, else None."""
-        last = self._last_s
-        # The common case first: a valid time, not due yet (checked in full below otherwise).
-        if type(time_s) is float and last is not None and last <= time_s:
+        last, t0 = self._last_s, self._t0_s
+        # The common case first: a finite float time at or after the last sample, which
+        # needs no further checks (checked in full below otherwise).
+        if (
+            type(time_s) is float
+            and last is not None
+            and t0 is not None
+            and last <= time_s < math.inf
+        ):
             if time_s + self._tol_s < self._next_s:
                 return None
-        t = require_finite("time_s", time_s)
-        if self._t0_s is None or self._last_s is None:
-            self._t0_s = t
-            self._k = 1
-            self._last_s = t
-            self._next_s = t + self.period_s
-            return 0.0
-        if t < self._last_s:
-            raise ValueError(f"time_s went backwards: {time_s!r} < last sample {self._last_s!r}")
+            t = time_s
+        else:
+            t = require_finite("time_s", time_s)
+            if t0 is None or last is None:
+                self._t0_s = t
+                self._k = 1
+                self._last_s = t
+                self._next_s = t + self.period_s
+                return 0.0
+            if t < last:
+                raise ValueError(f"time_s went backwards: {time_s!r} < last sample {last!r}")
         tol = self._tol_s
-        next_s = self._t0_s + self._k * self.period_s
+        next_s = t0 + self._k * self.period_s
         if t + tol < next_s:
             self._next_s = next_s
             return None
         # Skip every grid point up to and including t, so the next sample lies after t.
         self._k += math.floor((t + tol - next_s) / self.period_s) + 1
-        self._next_s = self._t0_s + self._k * self.period_s
-        dt = t - self._last_s
+        self._next_s = t0 + self._k * self.period_s
         self._last_s = t
-        return dt
+        return t - last

@@ -307,6 +307,9 @@ class _Line:
         delta = self.end - self.start
         self.length = float(np.linalg.norm(delta))
         self.unit = delta / self.length if self.length > _EPS else np.zeros(3)
+        # As floats for ``sample`` (125 Hz): four NumPy products cost more than the move.
+        self._start_xyz: tuple[float, ...] = tuple(self.start.tolist())
+        self._unit_xyz: tuple[float, ...] = tuple(self.unit.tolist())
         if self.length <= _EPS:
             self.speed = self.ramp_s = self.cruise_s = 0.0
             self.duration_s = 0.0
@@ -340,8 +343,15 @@ class _Line:
             integral, r, dr, ddr = _smoothstep(tau)
             s = v * tr / 2 + v * tc + v * tr * (tau - integral)
             ds, dds, ddds = v * (1 - r), -v * dr / tr, -v * ddr / tr**2
-        u = self.unit
-        return self.start + s * u, ds * u, dds * u, ddds * u
+        # ``start + s u``, ``ds u``, ... on floats: the same IEEE products and sums, per axis.
+        ux, uy, uz = self._unit_xyz
+        x0, y0, z0 = self._start_xyz
+        return (
+            np.array((x0 + s * ux, y0 + s * uy, z0 + s * uz)),
+            np.array((ds * ux, ds * uy, ds * uz)),
+            np.array((dds * ux, dds * uy, dds * uz)),
+            np.array((ddds * ux, ddds * uy, ddds * uz)),
+        )
 
 
 def _quintic(p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, p1: np.ndarray, duration: float):

@@ -119,6 +119,8 @@ class Simulator:
         self._imu_sums = np.zeros(6)  # the IMU's input summed over the last cycle's steps
         self._imu_count = 0
         self._health_bits: tuple[float, SysStatusBits] | None = None  # (time, bits)
+        # The config is frozen: the control period, read every cycle, is worked out once.
+        self._control_dt_s = config.dt_s * config.control_period_steps
 
     @property
     def time_s(self) -> float:
@@ -127,7 +129,7 @@ class Simulator:
 
     @property
     def control_dt_s(self) -> float:
-        return self.config.dt_s * self.config.control_period_steps
+        return self._control_dt_s
 
     def cycle(self) -> None:
         """One control period: the autopilot runs its control cycle on what it sensed, the
@@ -139,7 +141,7 @@ class Simulator:
         if self._imu_count == 0:  # nothing sensed yet
             self._sense()
         time_s = plant.time_s
-        control_dt_s = self.control_dt_s
+        control_dt_s = self._control_dt_s
         self._command = self.autopilot.control(time_s, control_dt_s)
         self._trigger_camera()
         truth = plant.state_view  # read before the plant steps, kept by no one
