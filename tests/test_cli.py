@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -79,3 +81,24 @@ def test_vehicle_bench_breaks_a_cycle_down_by_part():
     inner = sum(v for k, v in parts.items() if k.startswith("control."))
     assert 0 < inner < parts["control"]  # the navigator and loops run inside the cycle
     assert sum(top.values()) < figures["breakdown_cycle_us"]
+
+
+def test_vehicle_bench_flies_the_instruction_counts_flight_and_needs_valgrind(tmp_path):
+    result = run("tools/bench_vehicle.py", "--fly-for", "0.2")  # what callgrind runs
+    assert result.returncode == 0, result.stderr
+    result = run(
+        "-c",
+        "import shutil, sys; sys.path.insert(0, 'tools'); import bench_vehicle; "
+        "shutil.which = lambda name: None; bench_vehicle.instructions_per_cycle()",
+    )
+    assert result.returncode == 1
+    assert "--instructions needs valgrind" in result.stderr
+    sys.path.insert(0, str(ROOT / "tools"))
+    from bench_vehicle import _callgrind_total
+
+    out = tmp_path / "run.callgrind"
+    out.write_text("events: Ir\nsummary: 123456\ntotals: 123456\n")
+    assert _callgrind_total(out) == 123456
+    out.write_text("events: Ir\n")
+    with pytest.raises(SystemExit, match="no summary line"):
+        _callgrind_total(out)

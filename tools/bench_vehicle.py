@@ -3,12 +3,15 @@ how well ``--speedup 10`` holds simulation time to ten times the wall clock with
 MAVSDK client while the vehicle flies its mission.
 
     python tools/bench_vehicle.py [--skip-speedup] [--instance N] [--cold] [--breakdown]
+                                  [--instructions]
 
 The last line is one JSON object with ``headless_rtf`` and ``speedup10_error_pct``. The
 headless figure is the steady-state speed: a short warm-up flight first loads the compiled
 kernels from numba's cache, and the start-up heap is frozen out of the garbage collector's
 full passes, as ``sitl`` does before it flies. ``--breakdown`` then flies it once more with
 each part of the control cycle timed (``breakdown_us_per_cycle``: µs per 4 ms cycle).
+``--instructions`` counts the instructions of a cycle under valgrind's callgrind
+(``instructions_per_cycle``): the figure to compare code by on a machine whose speed varies.
 """
 
 from __future__ import annotations
@@ -16,8 +19,11 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import os
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -45,18 +51,75 @@ def _headless_vehicle() -> tuple[VehicleRunner, list[Link]]:
     return VehicleRunner(sim, VehicleServer(sim, links), Pacer(0.0)), links
 
 
-def warm_up(flight_s: float = 3.0) -> None:
-    """The first seconds of the mission on a vehicle of its own: numba loads each compiled
-    kernel from its on-disk cache at the kernel's first call (~0.4 s in all), a one-off
-    start-up cost kept out of the speed figure."""
-    runner, _ = _headless_vehicle()
+def _start_mission(runner: VehicleRunner) -> None:
+    """Load the demo plan, wait until the vehicle may arm, arm it and start the mission."""
     sim, autopilot = runner.sim, runner.sim.autopilot
     autopilot.mission.replace(load_plan(PLAN).items)
     runner.run(lambda: not autopilot.commander.arming_failures(
         autopilot.health(sim.time_s), sim.time_s), 60.0)  # fmt: skip
     autopilot.command(400, (1.0,), sim.time_s)
     autopilot.command(300, (0.0,), sim.time_s)
+
+
+def warm_up(flight_s: float = 3.0) -> None:
+    """The first seconds of the mission on a vehicle of its own: numba loads each compiled
+    kernel from its on-disk cache at the kernel's first call (~0.4 s in all), a one-off
+    start-up cost kept out of the speed figure."""
+    runner, _ = _headless_vehicle()
+    _start_mission(runner)
     runner.run(lambda: False, flight_s)
+
+
+def fly_for(flight_s: float) -> None:
+    """``--instructions``' flight: after a warm-up, ``flight_s`` of the mission from arming."""
+    warm_up(0.5)
+    runner, _ = _headless_vehicle()
+    _start_mission(runner)
+    freeze_startup_heap()
+    runner.run(lambda: False, flight_s)
+
+
+# What makes a callgrind count repeat (within 0.1 %): valgrind shows a CPU of its own, so
+# kernels compiled for a generic CPU let its runs load numba's cache instead of compiling
+# every kernel under valgrind; fixed string hashes give the same dict layouts; one BLAS
+# thread keeps a spinning worker out of the count.
+CALLGRIND_ENV = {"NUMBA_CPU_NAME": "generic", "PYTHONHASHSEED": "0", "OPENBLAS_NUM_THREADS": "1"}
+
+
+def instructions_per_cycle(short_s: float = 10.0, long_s: float = 20.0) -> dict[str, float]:
+    """Instructions per 4 ms control cycle under callgrind, deterministic where the wall clock
+    of a shared machine is not: the difference of a ``long_s`` and a ``short_s`` flight from
+    arming (``fly_for``, run side by side) over the cycles between them."""
+    valgrind = shutil.which("valgrind")
+    if valgrind is None:
+        raise SystemExit("--instructions needs valgrind (its callgrind tool) on the PATH")
+    env = {**os.environ, **CALLGRIND_ENV}
+    me = [sys.executable, str(Path(__file__).resolve())]
+    quiet = subprocess.DEVNULL
+    fill_cache = [*me, "--fly-for", "0.1"]  # compiles the generic kernels into numba's cache
+    subprocess.run(fill_cache, check=True, env=env, stdout=quiet, stderr=quiet)
+    with tempfile.TemporaryDirectory() as tmp:
+        outs = [Path(tmp) / f"{i}.callgrind" for i in range(2)]
+        callgrind = [valgrind, "--tool=callgrind"]
+        commands = [
+            [*callgrind, f"--callgrind-out-file={out}", *me, "--fly-for", str(seconds)]
+            for out, seconds in zip(outs, (short_s, long_s), strict=True)
+        ]
+        runs = [subprocess.Popen(c, env=env, stdout=quiet, stderr=quiet) for c in commands]
+        if [run.wait() for run in runs] != [0, 0]:
+            raise SystemExit("a flight under callgrind failed")
+        short, long = (_callgrind_total(out) for out in outs)
+    config = SimulatorConfig()
+    cycles = (long_s - short_s) / (config.dt_s * config.control_period_steps)
+    return {"instructions_per_cycle": round((long - short) / cycles)}
+
+
+def _callgrind_total(path: Path) -> int:
+    """The instruction total on a callgrind output's ``summary:`` line."""
+    for line in path.read_text().splitlines():
+        if line.startswith("summary:"):
+            return int(line.split()[1])
+    raise SystemExit(f"no summary line in {path}")
 
 
 def headless_rtf(warm: bool = True) -> dict[str, float]:
@@ -185,7 +248,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--breakdown", action="store_true", help="then time each part of the control cycle"
     )
+    parser.add_argument(
+        "--instructions", action="store_true", help="then count a cycle's instructions (valgrind)"
+    )
+    parser.add_argument("--fly-for", type=float, help=argparse.SUPPRESS)  # its flights
     args = parser.parse_args(argv)
+    if args.fly_for is not None:
+        fly_for(args.fly_for)
+        return 0
     figures: dict[str, Any] = dict(headless_rtf(warm=not args.cold))
     print(
         f"headless mission: {figures['headless_sim_s']} s simulated in "
@@ -197,6 +267,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"one control cycle (timed flight): {figures['breakdown_cycle_us']} µs")
         for part, us in sorted(figures["breakdown_us_per_cycle"].items(), key=lambda kv: -kv[1]):
             print(f"  {part:24s} {us:7.2f} µs")
+    if args.instructions:
+        figures.update(instructions_per_cycle())
+        count = figures["instructions_per_cycle"]
+        print(f"one control cycle under callgrind: {count} instructions")
     if not args.skip_speedup:
         figures.update(speedup10_error(instance=args.instance))
         print(
