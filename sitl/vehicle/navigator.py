@@ -302,14 +302,15 @@ class _Line:
     """Rest-to-rest straight move: velocity ramps up, cruises, ramps down (jerk-limited)."""
 
     def __init__(self, p0: np.ndarray, p1: np.ndarray, speed: float, acc: float, jerk: float):
-        self.start = p0.astype(float).copy()
+        start = p0.astype(float)
         self.end = p1.astype(float).copy()
-        delta = self.end - self.start
+        delta = self.end - start
         self.length = float(np.linalg.norm(delta))
-        self.unit = delta / self.length if self.length > _EPS else np.zeros(3)
-        # As floats for ``sample`` (125 Hz): four NumPy products cost more than the move.
-        self._start_xyz: tuple[float, ...] = tuple(self.start.tolist())
-        self._unit_xyz: tuple[float, ...] = tuple(self.unit.tolist())
+        unit = delta / self.length if self.length > _EPS else np.zeros(3)
+        # Start and direction as floats for ``sample`` (125 Hz): four NumPy products of
+        # 3-vectors cost more than the move.
+        self._start_xyz: tuple[float, ...] = tuple(start.tolist())
+        self._unit_xyz: tuple[float, ...] = tuple(unit.tolist())
         if self.length <= _EPS:
             self.speed = self.ramp_s = self.cruise_s = 0.0
             self.duration_s = 0.0
