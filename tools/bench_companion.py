@@ -13,7 +13,10 @@
    telemetry waited in the socket (kernel receive stamps), and the longest gap between
    setpoints in vehicle ms (target <= 250); from the vehicle's side: the longest gap between
    setpoints as received, in simulation ms (its tlog is stamped in simulation time). Each
-   flight's load average (1 min) is reported with it: the figures depend on the machine.
+   flight's load average (1 min) is reported with it: the figures depend on the machine,
+   and so are the CPU time the host's hypervisor took from this virtual machine during the
+   flight (``host_steal_ms``, all CPUs, from /proc/stat; 0 on bare metal) and the times the
+   companion was preempted (``companion_involuntary_switches``).
    The companion flies in ``flightstack fly``'s default real-time mode (SCHED_FIFO 20 and a
    wake-up latency request, root only); ``--realtime-priority 0`` flies it time-shared.
    The vehicle runs time-shared, ``sitl``'s default; ``--vehicle-priority P`` gives it
@@ -29,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -130,6 +134,17 @@ def vehicle_side_gaps_ms(tlog: Path) -> float:
     return round(float(inside.max()), 1) if inside.size else float("nan")
 
 
+def host_steal_s() -> float:
+    """CPU time the hypervisor has taken from this machine's CPUs since boot (/proc/stat's
+    steal column, summed over CPUs); 0.0 where the kernel does not report it."""
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+    except OSError:
+        return 0.0
+    steal_ticks = int(fields[8]) if len(fields) > 8 else 0
+    return steal_ticks / os.sysconf("SC_CLK_TCK")
+
+
 def fly(
     speedup: float,
     rate: float,
@@ -145,6 +160,8 @@ def fly(
              "--log", str(vehicle_log), "--realtime-priority", str(vehicle_priority)],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )  # fmt: skip
+        steal_before_s = host_steal_s()
+        switches_before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_nivcsw
         try:
             run = subprocess.run(
                 [sys.executable, "-m", "flightstack", "fly", "--connect",
@@ -152,6 +169,9 @@ def fly(
                  str(rate), "--realtime-priority", str(priority), "--json"],
                 capture_output=True, text=True, timeout=600,
             )  # fmt: skip
+            # Only the companion has been waited for yet: the children's usage is its own.
+            switches = resource.getrusage(resource.RUSAGE_CHILDREN).ru_nivcsw - switches_before
+            steal_ms = (host_steal_s() - steal_before_s) * 1e3
         finally:
             vehicle.terminate()
             vehicle.wait(timeout=10)
@@ -160,6 +180,8 @@ def fly(
         summary = json.loads(run.stdout.strip().splitlines()[-1])
         return {
             "load_avg_1min": round(os.getloadavg()[0], 2),
+            "host_steal_ms": round(steal_ms),
+            "companion_involuntary_switches": switches,
             "speedup": speedup,
             "realtime_priority": priority,
             "vehicle_realtime_priority": vehicle_priority,
@@ -220,14 +242,18 @@ def main(argv: list[str] | None = None) -> int:
                 f"one period of their estimate (target >= 99.9 %), longest gap "
                 f"{flight['max_setpoint_gap_ms']} vehicle ms (target <= 250; as the vehicle "
                 f"received them: {flight['vehicle_max_setpoint_gap_ms']} ms), mean period "
-                f"{flight['period_ms_mean']} ms, {flight['deadline_misses']} deadline misses"
+                f"{flight['period_ms_mean']} ms, {flight['deadline_misses']} deadline misses; "
+                f"host steal {flight['host_steal_ms']} ms, companion preempted "
+                f"{flight['companion_involuntary_switches']} times"
             )
         worst = dict(flights[0])
         for flight in flights[1:]:
             for key, value in flight.items():
                 if key == "within_one_period_pct":
                     worst[key] = min(worst[key], value)
-                elif key.endswith("gap_ms") or key.startswith("estimate_age"):
+                elif key.endswith(("gap_ms", "steal_ms", "switches")) or key.startswith(
+                    "estimate_age"
+                ):
                     worst[key] = max(worst[key], value)
         figures.update(worst)
         figures["flights"] = flights  # type: ignore[assignment]
