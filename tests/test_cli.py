@@ -102,3 +102,19 @@ def test_vehicle_bench_flies_the_instruction_counts_flight_and_needs_valgrind(tm
     out.write_text("events: Ir\n")
     with pytest.raises(SystemExit, match="no summary line"):
         _callgrind_total(out)
+
+
+def test_companion_bench_flies_and_says_what_the_machine_took():
+    result = run(
+        "tools/bench_companion.py", "--seconds", "2", "--instance", "46",
+        "--realtime-priority", "0",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    figures = json.loads(result.stdout.strip().splitlines()[-1])
+    assert figures["control_step_us_median"] > 0
+    (flight,) = figures["flights"]
+    assert flight["setpoints"] > 1000  # a 100 Hz hover of ~20 s of vehicle time
+    assert 0 < flight["within_one_period_pct"] <= 100
+    assert flight["max_setpoint_gap_ms"] < 1000  # never a failsafe-sized gap
+    assert flight["host_steal_ms"] >= 0 and flight["companion_involuntary_switches"] >= 0
+    assert "host steal" in result.stdout
