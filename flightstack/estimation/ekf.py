@@ -718,8 +718,7 @@ class Ekf:
 
     def _imu(self, imu: ImuSample) -> None:
         time_s = imu.time_s
-        last_time = self._last_time
-        prev_time = last_time["imu"]
+        prev_time = self._last_time["imu"]
         # The usual sample (a float time after the last) skips ``_accept``'s checks.
         if not (type(time_s) is float and prev_time < time_s < math.inf):
             if not self._accept("imu", time_s, lag=False):
@@ -728,12 +727,8 @@ class Ekf:
         if accel is None or gyro is None:
             self.stats.rejected_bad["imu"] += 1
             return
-        last_time["imu"] = time_s
-        self._gyro_dt_s = time_s - prev_time if math.isfinite(prev_time) else None
-        self._gyro_count += 1
         prev_gyro, prev_accel = self._last_gyro, self._last_accel
-        self._last_gyro, self._last_accel = gyro, accel
-        self.stats.accepted["imu"] += 1
+        self._took_imu(time_s, gyro, accel)
         filter_time = self.time_s
         if not self.initialised or filter_time is None or prev_gyro is None or prev_accel is None:
             self._gyro_sum += gyro
@@ -749,6 +744,47 @@ class Ekf:
         if self._q_rate_params is not self.params:
             self._update_q_rate()
         _imu_step(self._filter, gyro, accel, prev_gyro, prev_accel, dt_total)
+        self.time_s = time_s
+
+    def _took_imu(self, time_s: float, gyro: np.ndarray, accel: np.ndarray) -> None:
+        """An accepted IMU sample noted: its time, the rate output's count and interval, the
+        sample kept as the next one's previous."""
+        last_time = self._last_time
+        prev_time = last_time["imu"]
+        last_time["imu"] = time_s
+        self._gyro_dt_s = time_s - prev_time if math.isfinite(prev_time) else None
+        self._gyro_count += 1
+        self._last_gyro, self._last_accel = gyro, accel
+        self.stats.accepted["imu"] += 1
+
+    def usual_prediction(
+        self, time_s: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
+        """For a caller that computes an IMU sample and predicts with it in one compiled call
+        (``_imu_step``; ``sitl.vehicle.sensing``): if a finite sample at ``time_s`` would be
+        integrated by the usual prediction (the filter initialised, a float time after the
+        last sample and the filter time), the filter buffer, the previous sample's gyro and
+        accelerometer readings and the interval to integrate; None otherwise (``update``
+        takes the sample). ``predicted`` must follow the compiled prediction."""
+        filter_time = self.time_s
+        prev_gyro, prev_accel = self._last_gyro, self._last_accel
+        if (
+            not self.initialised
+            or filter_time is None
+            or prev_gyro is None
+            or prev_accel is None
+            or type(time_s) is not float
+            or not self._last_time["imu"] < time_s < math.inf
+            or not time_s - filter_time > 0.0
+        ):
+            return None
+        if self._q_rate_params is not self.params:
+            self._update_q_rate()
+        return self._filter, prev_gyro, prev_accel, time_s - filter_time
+
+    def predicted(self, time_s: float, gyro: np.ndarray, accel: np.ndarray) -> None:
+        """The filter predicted to ``time_s`` with this finite sample (``usual_prediction``)."""
+        self._took_imu(time_s, gyro, accel)
         self.time_s = time_s
 
     def _update_q_rate(self) -> None:

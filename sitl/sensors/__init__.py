@@ -116,9 +116,14 @@ class SensorSuite:
         averages their summed specific force and rate (``imu_sums``, 6), the others sample
         ``truth``."""
         self.imu.offer(imu_sums, imu_count)
-        return SensorReadings(
-            imu=self.imu.read(time_s),
-            gps=self.gps.sample(time_s, truth),
-            baro=self.baro.sample(time_s, truth),
-            mag=self.mag.sample(time_s, truth),
+        return SensorReadings(self.imu.read(time_s), *self.sample_aiding(time_s, truth))
+
+    def sample_aiding(
+        self, time_s: float, truth: VehicleState
+    ) -> tuple[GpsFix | None, BaroSample | None, MagSample | None]:
+        """The GNSS, barometer and magnetometer samples due at ``time_s`` (None if not)."""
+        return (
+            self.gps.sample(time_s, truth),
+            self.baro.sample(time_s, truth),
+            self.mag.sample(time_s, truth),
         )

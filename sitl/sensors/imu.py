@@ -159,7 +159,9 @@ class Imu:
         self._clock = SampleClock(rate_hz)
         self.rate_hz = self._clock.rate_hz
         n = self.noise
-        self._buffer = np.zeros(_IMU_BUFFER_SIZE)
+        #: The compiled reading's state, taken whole (``_both_readings``): the sums offered,
+        #: then the gyro's and the accelerometer's noise state.
+        self.buffer = np.zeros(_IMU_BUFFER_SIZE)
         # Gyro first, then accel: a fixed order keeps runs replayable from the seed.
         self._gyro = _BiasedWhiteNoise(
             rng,
@@ -168,7 +170,7 @@ class Imu:
             n.gyro_bias_correlation_time_s,
             n.gyro_turn_on_bias_sigma_radps,
             self.rate_hz,
-            self._buffer[_AT_GYRO:_AT_ACCEL],
+            self.buffer[_AT_GYRO:_AT_ACCEL],
         )
         self._accel = _BiasedWhiteNoise(
             rng,
@@ -177,10 +179,10 @@ class Imu:
             n.accel_bias_correlation_time_s,
             n.accel_turn_on_bias_sigma_mps2,
             self.rate_hz,
-            self._buffer[_AT_ACCEL:],
+            self.buffer[_AT_ACCEL:],
         )
         # Specific force and rate offered since the last sample.
-        self._sums = self._buffer[_AT_SUMS:_AT_GYRO]
+        self._sums = self.buffer[_AT_SUMS:_AT_GYRO]
         self._offered = 0
 
     @property
@@ -227,22 +229,46 @@ class Imu:
 
     def read(self, time_s: float) -> ImuSample | None:
         """The mean of what was offered since the last reading, if one is due at ``time_s``."""
+        if self.compiled:  # the usual case: both sensors' draws in a row, one compiled call
+            due = self.due(time_s)
+            if due is None:
+                return None
+            dt, normals, count = due
+            gyro, accel = np.empty(3), np.empty(3)
+            _both_readings(self.buffer, count, dt, normals, gyro, accel)
+            self.taken()
+            return ImuSample(float(time_s), accel, gyro)
         dt = self._clock.tick(time_s)
         if dt is None:
             return None
         sums = self._sums
         gyro, accel = np.empty(3), np.empty(3)
-        g, a = self._gyro, self._accel
-        rng = g._rng
-        if not (g.turn_on_drawn and a.turn_on_drawn) or rng is not a._rng:
-            g.add_to(sums[3:], self._offered, dt, gyro)  # gyro first: the draws' order
-            a.add_to(sums[:3], self._offered, dt, accel)
-        else:  # the usual case: both sensors' draws in a row, one compiled call
-            normals = rng.standard_normal(12 if dt > 0.0 else 6)
-            _both_readings(self._buffer, self._offered, dt, normals, gyro, accel)
+        self._gyro.add_to(sums[3:], self._offered, dt, gyro)  # gyro first: the draws' order
+        self._accel.add_to(sums[:3], self._offered, dt, accel)
         sums.fill(0.0)
-        self._offered = 0
+        self.taken()
         return ImuSample(float(time_s), accel, gyro)
+
+    @property
+    def compiled(self) -> bool:
+        """Whether a reading runs compiled (``_both_readings`` on ``buffer``): once both
+        turn-on biases are drawn, from the one generator the two sensors share."""
+        g, a = self._gyro, self._accel
+        return g.turn_on_drawn and a.turn_on_drawn and g._rng is a._rng
+
+    def due(self, time_s: float) -> tuple[float, np.ndarray, int] | None:
+        """For a ``compiled`` reading, by ``read`` or by a kernel that calls
+        ``_both_readings`` on ``buffer`` with other work (``sitl.vehicle.sensing``): if one
+        is due at ``time_s``, the time since the last, its normal draws in order and the
+        number of plant steps offered; None if none is due. ``taken()`` must follow."""
+        dt = self._clock.tick(time_s)
+        if dt is None:
+            return None
+        return dt, self._gyro._rng.standard_normal(12 if dt > 0.0 else 6), self._offered
+
+    def taken(self) -> None:
+        """A reading was made: count the offered steps afresh (the sums are zeroed by it)."""
+        self._offered = 0
 
 
 @njit(cache=True)
@@ -250,7 +276,8 @@ def _both_readings(buffer, count, dt_s, normals, gyro, accel):  # type: ignore[n
     """``Imu.read``'s two ``add_to`` calls in one, on the IMU's buffer: its sums are
     (accel, gyro) summed over ``count`` steps, then come the gyro's and the accelerometer's
     noise state (``_NOISE_*``); ``normals`` are the draws in their order (gyro bias, gyro
-    white, accel bias, accel white; no bias draws when ``dt_s`` is 0)."""
+    white, accel bias, accel white; no bias draws when ``dt_s`` is 0). The sums are zeroed
+    after use, for the next reading."""
     sums = buffer[_AT_SUMS:_AT_GYRO]
     g = buffer[_AT_GYRO:_AT_ACCEL]
     a = buffer[_AT_ACCEL:_IMU_BUFFER_SIZE]
@@ -261,6 +288,8 @@ def _both_readings(buffer, count, dt_s, normals, gyro, accel):  # type: ignore[n
                  normals[:per], gyro)  # fmt: skip
     _one_reading(sums[:3], count, dt_s, accel_bias, accel_turn_on, accel_constants,
                  normals[per:], accel)  # fmt: skip
+    for k in range(6):  # taken: the next reading averages what is offered from now on
+        sums[k] = 0.0
 
 
 @njit(cache=True)

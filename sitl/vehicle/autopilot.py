@@ -23,7 +23,7 @@ from flightstack.controllers.catalog import build_controller
 from flightstack.estimation import Ekf
 from flightstack.frames import quat_from_axis_angle, quat_multiply
 from flightstack.geodetic import DEFAULT_FIELD_NED_GA, Home, geodetic_to_ned
-from flightstack.measurements import SensorReadings
+from flightstack.measurements import ImuSample, SensorReadings
 from flightstack.reference import Setpoint
 from flightstack.state import VehicleState
 from sitl.vehicle import navigator as nav
@@ -136,6 +136,13 @@ class Autopilot:
             _newest("baro", readings.baro, latest.baro, seen),
             _newest("mag", readings.mag, latest.mag, seen),
         )
+
+    def sensed_imu(self, imu: ImuSample) -> None:
+        """An IMU sample the estimator has taken already (the simulator predicts with it in
+        the call that makes it: ``Ekf.usual_prediction``), held as the latest."""
+        self._last_seen["imu"] = imu.time_s
+        latest = self.latest
+        self.latest = SensorReadings(imu, latest.gps, latest.baro, latest.mag)
 
     @property
     def estimate(self) -> VehicleState:

@@ -20,6 +20,7 @@ import numpy as np
 
 from flightstack.airframe import load_airframe
 from flightstack.geodetic import DEFAULT_HOME, Home
+from flightstack.measurements import ImuSample, SensorReadings
 from flightstack.state import VehicleState
 from sitl import dynamics
 from sitl.mavlink.telemetry import CapturedImage, VehicleSnapshot, cached_property
@@ -27,6 +28,7 @@ from sitl.plant import Plant
 from sitl.sensors import GpsNoise, SensorSuite
 from sitl.vehicle.autopilot import Autopilot
 from sitl.vehicle.commander import SysStatusBits
+from sitl.vehicle.sensing import read_and_predict
 from sitl.wind import Wind
 from sitl.wind.dryden import DrydenTurbulence
 
@@ -161,8 +163,34 @@ class Simulator:
             self._imu_sums[:3] = plant.specific_force_frd_mps2
             self._imu_sums[3:] = truth.omega_frd_radps
             self._imu_count = 1
-        readings = self.sensors.sample_cycle(plant.time_s, truth, self._imu_sums, self._imu_count)
-        self.autopilot.sense(readings)
+        time_s = plant.time_s
+        sensors, autopilot = self.sensors, self.autopilot
+        imu = sensors.imu
+        prediction = autopilot.ekf.usual_prediction(time_s) if imu.compiled else None
+        if prediction is None:
+            autopilot.sense(sensors.sample_cycle(time_s, truth, self._imu_sums, self._imu_count))
+            return
+        # The usual cycle: the IMU reading and the filter's prediction in one compiled call.
+        imu.offer(self._imu_sums, self._imu_count)
+        sample = None
+        due = imu.due(time_s)
+        if due is not None:
+            dt_s, normals, count = due
+            accel, gyro = np.empty(3), np.empty(3)
+            filter_buffer, prev_gyro, prev_accel, dt_total = prediction
+            predicted = read_and_predict(
+                imu.buffer, count, dt_s, normals, accel, gyro, filter_buffer, prev_accel,
+                prev_gyro, dt_total,
+            )  # fmt: skip
+            imu.taken()
+            sample = ImuSample(time_s, accel, gyro)
+            if predicted:
+                autopilot.ekf.predicted(time_s, gyro, accel)
+                autopilot.sensed_imu(sample)
+                sample = None  # taken
+        gps, baro, mag = sensors.sample_aiding(time_s, truth)
+        if sample is not None or gps is not None or baro is not None or mag is not None:
+            autopilot.sense(SensorReadings(sample, gps, baro, mag))
 
     def _trigger_camera(self) -> None:
         """Shoot the frames the navigator asked for, with the pose the autopilot flew on."""
