@@ -211,9 +211,11 @@ class Allocator:
         mix = np.linalg.inv(effectiveness)
         n = mix.shape[0]
         roll_pitch = math.sqrt(max(mix[:, 1] @ mix[:, 1], mix[:, 2] @ mix[:, 2]) / (n / 2.0))
-        self._buffer = np.zeros(_buffer_size(n))
+        self.rotors = n
+        #: The allocator's numbers, which its compiled call takes whole (``_views``).
+        self.buffer = np.zeros(_buffer_size(n))
         self._scale, self._control, self._unallocated, limits, self._mix, self._effectiveness = (
-            _views(self._buffer, n)
+            _views(self.buffer, n)
         )
         # Physical units per normalised unit of each axis, as PX4 normalises its mix.
         self._scale[:] = (np.mean(np.abs(mix[:, 0])), roll_pitch, roll_pitch, np.max(mix[:, 3]))
@@ -235,8 +237,8 @@ class Allocator:
         """Rotor speed commands (rad/s) within the limits; non-finite demands give NaN speeds."""
         if type(torque_frd_nm) is not np.ndarray or torque_frd_nm.dtype is not _F64:
             torque_frd_nm = np.asarray(torque_frd_nm, dtype=float)
-        speeds = np.empty(self._mix.shape[0])
-        _allocate_wrench(float(thrust_n), torque_frd_nm, self._buffer, speeds)
+        speeds = np.empty(self.rotors)
+        _allocate_wrench(float(thrust_n), torque_frd_nm, self.buffer, speeds)
         return speeds
 
     @property

@@ -172,6 +172,8 @@ def cycle_breakdown() -> dict[str, Any]:
         (autopilot.position_loop, "update", "control.position_loop"),
         (autopilot.attitude_loop, "update", "control.attitude_loop"),
         (autopilot.allocator, "rotor_speeds", "control.allocator"),
+        # The sliding-mode loop allocates its own torque (one compiled call for both).
+        (autopilot.attitude_loop, "rotor_speeds", "control.attitude_loop+allocator"),
         (sim.wind, "sample", "wind"),
         (sim.plant, "step_many", "plant"),
         (sim.sensors, "sample_cycle", "sensors"),

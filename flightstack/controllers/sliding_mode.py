@@ -61,6 +61,7 @@ from flightstack.allocation import Allocator
 from flightstack.checks import all_finite
 from flightstack.controllers import AttitudeTarget, Cascade, Wrench
 from flightstack.controllers import kernels as kn
+from flightstack.controllers.actuation import attitude_rotor_speeds
 from flightstack.controllers.fuzzy import FuzzySystem
 from flightstack.controllers.geometry import (
     GRAVITY_NED,
@@ -567,10 +568,7 @@ class SlidingModeAttitude:
 
     def update(self, estimate: VehicleState, target: AttitudeTarget, dt_s: float) -> Wrench:
         surface = self.surface
-        if surface.compiled and (
-            type(estimate.q_frd_to_ned) is type(estimate.omega_frd_radps)
-            is type(target.q_frd_to_ned) is type(target.body_rate_frd_radps) is np.ndarray
-        ):  # fmt: skip
+        if surface.compiled and _arrays(estimate, target):
             torque = np.empty(3)
             try:
                 ok = kn.attitude_step(  # type: ignore[call-arg]  # numba's stub
@@ -585,6 +583,33 @@ class SlidingModeAttitude:
                 self._last = Wrench(float(target.thrust_n), torque)
             return self._last
         return self._update_reference(estimate, target, dt_s)
+
+    def rotor_speeds(
+        self, estimate: VehicleState, target: AttitudeTarget, dt_s: float, allocator: Allocator
+    ) -> np.ndarray:
+        """``allocator.rotor_speeds`` of ``update``'s wrench. With the loop compiled, the
+        loop and the allocation run in one compiled call (``actuation``): the vehicle's
+        250 Hz path, where two calls and the ``Wrench`` between them cost more than both."""
+        surface = self.surface
+        if surface.compiled and _arrays(estimate, target):
+            torque, speeds = np.empty(3), np.empty(allocator.rotors)
+            try:
+                ok = attitude_rotor_speeds(  # type: ignore[call-arg]  # numba's stub
+                    estimate.q_frd_to_ned, estimate.omega_frd_radps, target.q_frd_to_ned,
+                    target.thrust_n, target.body_rate_frd_radps, dt_s, surface._primed,
+                    surface._state, surface.table, torque, allocator.buffer, speeds,
+                )  # fmt: skip
+            except TypeError:  # arrays or a thrust numba cannot take: the two calls below
+                ok = None
+            if ok:
+                surface.committed()
+                self._last = Wrench(float(target.thrust_n), torque)
+                return speeds
+            if ok is not None:  # not finite: the last wrench, as ``update`` holds it
+                last = self._last
+                return allocator.rotor_speeds(last.thrust_n, last.torque_frd_nm)
+        wrench = self.update(estimate, target, dt_s)
+        return allocator.rotor_speeds(wrench.thrust_n, wrench.torque_frd_nm)
 
     def _update_reference(
         self, estimate: VehicleState, target: AttitudeTarget, dt_s: float
@@ -613,6 +638,14 @@ class SlidingModeAttitude:
         self.surface.commit()
         self._last = Wrench(float(target.thrust_n), torque)
         return self._last
+
+
+def _arrays(estimate: VehicleState, target: AttitudeTarget) -> bool:
+    """Whether the attitude loop's array inputs are NumPy arrays (what its kernel takes)."""
+    return (
+        type(estimate.q_frd_to_ned) is type(estimate.omega_frd_radps)
+        is type(target.q_frd_to_ned) is type(target.body_rate_frd_radps) is np.ndarray
+    )  # fmt: skip
 
 
 # --- factories ------------------------------------------------------------------------------

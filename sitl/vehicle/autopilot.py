@@ -20,6 +20,7 @@ import numpy as np
 from flightstack.airframe import Airframe
 from flightstack.controllers import AttitudeTarget, Cascade
 from flightstack.controllers.catalog import build_controller
+from flightstack.controllers.sliding_mode import SlidingModeAttitude
 from flightstack.estimation import Ekf
 from flightstack.frames import quat_from_axis_angle, quat_multiply
 from flightstack.geodetic import DEFAULT_FIELD_NED_GA, Home, geodetic_to_ned
@@ -313,8 +314,12 @@ class Autopilot:
         if self.target is None:
             command = np.zeros(4)
         else:
-            wrench = self.attitude_loop.update(estimate, self.target, dt_s)
-            command = self.allocator.rotor_speeds(wrench.thrust_n, wrench.torque_frd_nm)
+            loop = self.attitude_loop
+            if isinstance(loop, SlidingModeAttitude):  # loop and allocation: one compiled call
+                command = loop.rotor_speeds(estimate, self.target, dt_s, self.allocator)
+            else:
+                wrench = loop.update(estimate, self.target, dt_s)
+                command = self.allocator.rotor_speeds(wrench.thrust_n, wrench.torque_frd_nm)
             # One sum: finite iff every speed is (bounded speeds cannot overflow it).
             if not math.isfinite(sum(command.tolist())):
                 command = self.rotor_cmd_radps
