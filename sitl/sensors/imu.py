@@ -227,6 +227,17 @@ class Imu:
         self._sums += sums
         self._offered += count
 
+    @property
+    def sums(self) -> np.ndarray:
+        """The specific force and body rate (6,) summed since the last reading, for a caller
+        that adds its steps into them in place (the simulator's plant) and then says how
+        many with ``offered``: ``offer`` without a second array."""
+        return self._sums
+
+    def offered(self, count: int) -> None:
+        """``count`` more plant steps were added into ``sums``."""
+        self._offered += count
+
     def read(self, time_s: float) -> ImuSample | None:
         """The mean of what was offered since the last reading, if one is due at ``time_s``."""
         if self.compiled:  # the usual case: both sensors' draws in a row, one compiled call

@@ -118,8 +118,7 @@ class Simulator:
             field_ned_ga=self.sensors.mag.field_ned_ga,
         )  # fmt: skip
         self._command = np.zeros(dynamics.NUM_ROTORS)
-        self._imu_sums = np.zeros(6)  # the IMU's input summed over the last cycle's steps
-        self._imu_count = 0
+        self._sensed = False  # whether the sensors sampled yet
         self._health_bits: tuple[float, SysStatusBits] | None = None  # (time, bits)
         # The config is frozen: the control period, read every cycle, is worked out once.
         self._control_dt_s = config.dt_s * config.control_period_steps
@@ -140,7 +139,7 @@ class Simulator:
         the sensors sample the period at its end, so the telemetry sent after the cycle
         carries samples of the vehicle's time, not of one period before."""
         plant = self.plant
-        if self._imu_count == 0:  # nothing sensed yet
+        if not self._sensed:
             self._sense()
         time_s = plant.time_s
         control_dt_s = self._control_dt_s
@@ -148,30 +147,27 @@ class Simulator:
         self._trigger_camera()
         truth = plant.state_view  # read before the plant steps, kept by no one
         air = self.wind.sample(time_s, control_dt_s, truth.pos_ned_m, truth.vel_ned_mps)
-        self._imu_sums.fill(0.0)
-        self._imu_count = self.config.control_period_steps
-        plant.step_many(
-            self._imu_count, self._command, air.velocity_ned_mps, air.force_ned_n, self._imu_sums
-        )
+        # The plant sums its steps' specific force and rate into the IMU's own sums.
+        steps, imu = self.config.control_period_steps, self.sensors.imu
+        plant.step_many(steps, self._command, air.velocity_ned_mps, air.force_ned_n, imu.sums)
+        imu.offered(steps)
         self._sense()
 
     def _sense(self) -> None:
         """The sensors sample now and the autopilot takes the readings."""
         plant = self.plant
         truth = plant.state_view
-        if self._imu_count == 0:  # nothing integrated yet: the IMU feels the force right now
-            self._imu_sums[:3] = plant.specific_force_frd_mps2
-            self._imu_sums[3:] = truth.omega_frd_radps
-            self._imu_count = 1
-        time_s = plant.time_s
         sensors, autopilot = self.sensors, self.autopilot
         imu = sensors.imu
+        if not self._sensed:  # nothing integrated yet: the IMU feels the force right now
+            imu.offer(np.concatenate((plant.specific_force_frd_mps2, truth.omega_frd_radps)), 1)
+            self._sensed = True
+        time_s = plant.time_s
         prediction = autopilot.ekf.usual_prediction(time_s) if imu.compiled else None
         if prediction is None:
-            autopilot.sense(sensors.sample_cycle(time_s, truth, self._imu_sums, self._imu_count))
+            autopilot.sense(SensorReadings(imu.read(time_s), *sensors.sample_aiding(time_s, truth)))
             return
         # The usual cycle: the IMU reading and the filter's prediction in one compiled call.
-        imu.offer(self._imu_sums, self._imu_count)
         sample = None
         due = imu.due(time_s)
         if due is not None:
