@@ -247,7 +247,6 @@ class Imu:
             dt, normals, count = due
             gyro, accel = np.empty(3), np.empty(3)
             _both_readings(self.buffer, count, dt, normals, gyro, accel)
-            self.taken()
             return ImuSample(float(time_s), accel, gyro)
         dt = self._clock.tick(time_s)
         if dt is None:
@@ -257,7 +256,7 @@ class Imu:
         self._gyro.add_to(sums[3:], self._offered, dt, gyro)  # gyro first: the draws' order
         self._accel.add_to(sums[:3], self._offered, dt, accel)
         sums.fill(0.0)
-        self.taken()
+        self._offered = 0
         return ImuSample(float(time_s), accel, gyro)
 
     @property
@@ -271,15 +270,13 @@ class Imu:
         """For a ``compiled`` reading, by ``read`` or by a kernel that calls
         ``_both_readings`` on ``buffer`` with other work (``sitl.vehicle.sensing``): if one
         is due at ``time_s``, the time since the last, its normal draws in order and the
-        number of plant steps offered; None if none is due. ``taken()`` must follow."""
+        number of plant steps offered, which are counted afresh from here (the kernel zeroes
+        the sums); None if none is due."""
         dt = self._clock.tick(time_s)
         if dt is None:
             return None
-        return dt, self._gyro._rng.standard_normal(12 if dt > 0.0 else 6), self._offered
-
-    def taken(self) -> None:
-        """A reading was made: count the offered steps afresh (the sums are zeroed by it)."""
-        self._offered = 0
+        count, self._offered = self._offered, 0
+        return dt, self._gyro._rng.standard_normal(12 if dt > 0.0 else 6), count
 
 
 @njit(cache=True)

@@ -178,7 +178,6 @@ class Simulator:
                 imu.buffer, count, dt_s, normals, accel, gyro, filter_buffer, prev_accel,
                 prev_gyro, dt_total,
             )  # fmt: skip
-            imu.taken()
             sample = ImuSample(time_s, accel, gyro)
             if predicted:
                 autopilot.ekf.predicted(time_s, gyro, accel)
