@@ -337,12 +337,13 @@ def _output(f, pos_out, vel_out, q_out):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _output_rates(f, pos_out, vel_out, q_out, rates, count, gain):  # type: ignore[no-untyped-def]
-    """``_output`` and ``Ekf._body_rates`` in one call, ``count`` > 0 gyro samples summed in
+def _output_rates(f, out, count, gain):  # type: ignore[no-untyped-def]
+    """``_output`` and ``Ekf._body_rates`` in one call, into ``out`` (13: position, velocity,
+    attitude, body rates; one array argument, not four), ``count`` > 0 gyro samples summed in
     the buffer's gyro sum (zeroed here): the low-passed rate (``gain`` dt/(τ+dt), or -1 for
-    none) in place in the buffer's rate output and copied into ``rates``."""
+    none) in place in the buffer's rate output and copied into the rates."""
     _, _, _, bias, _, gyro_sum, rate_out, _, _, _, _, _ = _views(f)
-    _output(f, pos_out, vel_out, q_out)
+    _output(f, out[0:3], out[3:6], out[6:10])
     for k in range(3):
         mean = gyro_sum[k] / count - bias[k]
         gyro_sum[k] = 0.0
@@ -350,7 +351,7 @@ def _output_rates(f, pos_out, vel_out, q_out, rates, count, gain):  # type: igno
             rate_out[k] = mean
         else:
             rate_out[k] = rate_out[k] + gain * (mean - rate_out[k])
-        rates[k] = rate_out[k]
+        out[10 + k] = rate_out[k]
 
 
 def _finite3(values: np.ndarray) -> np.ndarray | None:
@@ -602,15 +603,15 @@ class Ekf:
         """The output: filter state plus the decaying correction offsets (module docstring)."""
         if not self.initialised:
             return self._raw.state
-        pos, vel, q = np.empty(3), np.empty(3), np.empty(4)
         if self._gyro_count > 0 and self._rate_known:  # the usual case: one call
-            rates = np.empty(3)
             tau = self.params.rate_filter_s
             dt = 1.0 / 250.0 if self._gyro_dt_s is None else self._gyro_dt_s
             gain = dt / (tau + dt) if tau > 0.0 else -1.0
-            _output_rates(self._filter, pos, vel, q, rates, self._gyro_count, gain)
+            out = np.empty(13)  # the four arrays as views of one: one kernel argument
+            _output_rates(self._filter, out, self._gyro_count, gain)
             self._gyro_count = 0
-            return VehicleState(pos, vel, q, rates)
+            return VehicleState(out[0:3], out[3:6], out[6:10], out[10:13])
+        pos, vel, q = np.empty(3), np.empty(3), np.empty(4)
         _output(self._filter, pos, vel, q)
         return VehicleState(pos, vel, q, self._body_rates())
 
