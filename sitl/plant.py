@@ -37,29 +37,12 @@ def _inputs_ok(cmd, wind, force):
     return _first_bad(cmd, False) < 0 and _first_bad(wind, True) < 0 and _first_bad(force, True) < 0
 
 
-# A plant's state, parameters and RK4 scratch live in one float64 buffer (``_views`` splits
-# it) that the compiled steps take whole: each array argument costs a call ~0.1 µs to unbox.
-_AT_PARAMS = dynamics.STATE_SIZE
-_AT_SCRATCH = _AT_PARAMS + dynamics.PARAM_SIZE
-_BUFFER_SIZE = _AT_SCRATCH + 5 * dynamics.STATE_SIZE
-
-
-@njit(cache=True, inline="always")
-def _views(buffer):  # type: ignore[no-untyped-def]
-    """(state, parameters, scratch (5, state size)) of a plant's buffer, as views."""
-    return (
-        buffer[:_AT_PARAMS], buffer[_AT_PARAMS:_AT_SCRATCH],
-        buffer[_AT_SCRATCH:_BUFFER_SIZE].reshape((5, dynamics.STATE_SIZE)),
-    )  # fmt: skip
-
-
 @njit(cache=True)
-def _checked_steps(buffer, cmd, wind, force, dt, steps, imu_sums):  # type: ignore[no-untyped-def]
-    """``dynamics.rk4_steps`` on the plant's buffer if the inputs pass ``_inputs_ok`` (one
-    compiled call for the control period), else -1 with nothing done."""
+def _checked_steps(x, cmd, wind, force, params, dt, steps, scratch, imu_sums):
+    """``dynamics.rk4_steps`` if the inputs pass ``_inputs_ok`` (one compiled call for the
+    control period), else -1 with nothing done."""
     if not _inputs_ok(cmd, wind, force):
         return -1
-    x, params, scratch = _views(buffer)
     return dynamics.rk4_steps(x, cmd, wind, force, params, dt, steps, scratch, imu_sums)
 
 
@@ -110,10 +93,9 @@ class Plant:
     ) -> None:
         self.airframe = airframe
         self.clock = SimClock(check_time_step(dt_s, airframe))
-        # The state, parameters and scratch: views of one buffer (``_views``), never rebound.
-        self._buffer = np.zeros(_BUFFER_SIZE)
-        self._x, self.params, self._scratch = _views(self._buffer)
-        self.params[:] = dynamics.pack_params(airframe, gravity_mps2, ground_effect=ground_effect)
+        self.params = dynamics.pack_params(airframe, gravity_mps2, ground_effect=ground_effect)
+        self._scratch = np.zeros((5, dynamics.STATE_SIZE))
+        self._x = np.zeros(dynamics.STATE_SIZE)
         self._inputs = (np.zeros(dynamics.NUM_ROTORS), _ZERO3, _ZERO3)
         x = self._x
         self._view = VehicleState(x[dynamics.POS], x[dynamics.VEL], x[dynamics.QUAT],
@@ -202,7 +184,9 @@ class Plant:
         force = np.asarray(force_ext_ned_n, dtype=float)
         bad = -1
         if cmd.shape == (dynamics.NUM_ROTORS,) and wind.shape == force.shape == (3,):
-            bad = _checked_steps(self._buffer, cmd, wind, force, self.dt_s, steps, imu_sums)
+            bad = _checked_steps(
+                self._x, cmd, wind, force, self.params, self.dt_s, steps, self._scratch, imu_sums
+            )
         if bad < 0:  # refused: say which input is wrong
             check_vector("rotor_cmd_radps", cmd, dynamics.NUM_ROTORS, allow_negative=False)
             check_vector("wind_ned_mps", wind, 3)
