@@ -95,28 +95,30 @@ def _inside(u, u_min, u_max):
 
 
 @njit(cache=True)
-def _allocate(control, mix, effectiveness, u_min, u_max, speed_max, unallocated):
-    """Normalised ``control`` [T, roll, pitch, yaw] to rotor speeds; ``unallocated`` out."""
+def _allocate(control, mix, effectiveness, u_min, u_max, speed_max, unallocated, speeds,
+              scratch):  # fmt: skip
+    """Normalised ``control`` [T, roll, pitch, yaw] to rotor speeds into ``speeds``;
+    ``unallocated`` out. ``scratch`` (3 n): the actuators' working space, so that the call
+    allocates nothing (each array a kernel allocates costs it more than its arithmetic)."""
     n = mix.shape[0]
-    speeds = np.empty(n)
+    u, without_yaw, with_yaw = scratch[:n], scratch[n : 2 * n], scratch[2 * n : 3 * n]
     for j in range(4):
         if not math.isfinite(control[j]):
             # A non-finite demand gives non-finite speeds: the caller's guard (Cascade) holds
             # its last good command, rather than the allocator inventing one.
             speeds[:] = np.nan
             unallocated[:] = 0.0
-            return speeds
-    u = np.empty(n)
+            return
     for i in range(n):
         u[i] = mix[i, 0] * control[0] + mix[i, 1] * control[1] + mix[i, 2] * control[2]
     _desaturate(u, mix[:, 0], u_min, u_max, True)
     _desaturate(u, mix[:, 1], u_min, u_max, False)
     _desaturate(u, mix[:, 2], u_min, u_max, False)
     # mixYaw: yaw may use a margin above the top, which lowering thrust then gives back.
-    without_yaw = u.copy()
+    without_yaw[:] = u
     for i in range(n):
         u[i] += mix[i, 3] * control[3]
-    with_yaw = u.copy()
+    with_yaw[:] = u
     _desaturate(u, mix[:, 3], u_min, u_max + (u_max - u_min) * MINIMUM_YAW_MARGIN, False)
     _desaturate(u, mix[:, 0], u_min, u_max, True)
     if not _inside(u, u_min, u_max) and _inside(without_yaw, u_min, u_max):
@@ -133,7 +135,6 @@ def _allocate(control, mix, effectiveness, u_min, u_max, speed_max, unallocated)
         for i in range(n):
             achieved += effectiveness[j, i] * u[i]
         unallocated[j] = control[j] - achieved
-    return speeds
 
 
 # An ``Allocator``'s numbers live in one float64 buffer (``_views`` splits it) that the
@@ -142,19 +143,21 @@ _AT_SCALE, _AT_CONTROL, _AT_UNALLOCATED, _AT_LIMITS, _AT_MIX = 0, 4, 8, 12, 15
 
 
 def _buffer_size(rotors: int) -> int:
-    return _AT_MIX + 8 * rotors  # the mix (n, 4) and the effectiveness (4, n)
+    return _AT_MIX + 11 * rotors  # the mix (n, 4), the effectiveness (4, n), scratch (3 n)
 
 
 @njit(cache=True, inline="always")
 def _views(buffer, rotors):
-    """(scale, control, unallocated, (u_min, u_max, speed_max), mix, effectiveness) of an
-    allocator's buffer, as views."""
+    """(scale, control, unallocated, (u_min, u_max, speed_max), mix, effectiveness,
+    scratch) of an allocator's buffer, as views."""
     at_effectiveness = _AT_MIX + 4 * rotors
+    at_scratch = at_effectiveness + 4 * rotors
     return (
         buffer[_AT_SCALE:_AT_CONTROL], buffer[_AT_CONTROL:_AT_UNALLOCATED],
         buffer[_AT_UNALLOCATED:_AT_LIMITS], buffer[_AT_LIMITS:_AT_MIX],
         buffer[_AT_MIX:at_effectiveness].reshape((rotors, 4)),
-        buffer[at_effectiveness:at_effectiveness + 4 * rotors].reshape((4, rotors)),
+        buffer[at_effectiveness:at_scratch].reshape((4, rotors)),
+        buffer[at_scratch:at_scratch + 3 * rotors],
     )  # fmt: skip
 
 
@@ -163,12 +166,14 @@ def _allocate_wrench(thrust, torque, buffer, speeds):
     """``_allocate`` of the wrench (thrust N, torques N m) normalised by the buffer's scale
     into its control, the speeds into ``speeds``: one compiled call per allocation (an array
     returned to Python costs more than one passed in)."""
-    scale, control, unallocated, limits, mix, effectiveness = _views(buffer, speeds.shape[0])
+    scale, control, unallocated, limits, mix, effectiveness, scratch = _views(
+        buffer, speeds.shape[0]
+    )
     u_min, u_max, speed_max = limits[0], limits[1], limits[2]
     control[0] = thrust * scale[0]
     for k in range(3):
         control[1 + k] = torque[k] * scale[1 + k]
-    speeds[:] = _allocate(control, mix, effectiveness, u_min, u_max, speed_max, unallocated)
+    _allocate(control, mix, effectiveness, u_min, u_max, speed_max, unallocated, speeds, scratch)
 
 
 _F64 = np.dtype(np.float64)
@@ -214,7 +219,7 @@ class Allocator:
         self.rotors = n
         #: The allocator's numbers, which its compiled call takes whole (``_views``).
         self.buffer = np.zeros(_buffer_size(n))
-        self._scale, self._control, self._unallocated, limits, self._mix, self._effectiveness = (
+        self._scale, self._control, self._unallocated, limits, self._mix, self._effectiveness, _ = (
             _views(self.buffer, n)
         )
         # Physical units per normalised unit of each axis, as PX4 normalises its mix.
