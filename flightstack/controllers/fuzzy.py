@@ -103,6 +103,10 @@ class FuzzySystem:
         # Full scale of the odd part, reached at the corners (S, Ṡ both NB or both PB).
         self.f_max = float(self.odd_part(np.array([UNIVERSE[0]]), np.array([UNIVERSE[0]]))[0])
 
+    def _work(self) -> np.ndarray:
+        """Working space for one ``_mamdani`` call (fresh: the system may be shared)."""
+        return np.empty(work_size(self.centres.shape[0], self._w_num.shape[0]))
+
     def memberships(self, x: np.ndarray) -> np.ndarray:
         """Degrees of membership of each value in NB..PB, shape (..., 7)."""
         return np.exp(-((x[..., None] - self.centres) ** 2) * self._inv_two_var)
@@ -123,7 +127,7 @@ class FuzzySystem:
         out = np.empty(s.shape[0])
         _mamdani(
             s, sd, self.centres, self._inv_two_var, self._cell_label, self._out_mf,
-            UNIVERSE[0], UNIVERSE[1], self._w_num, self._w_den, odd, out,
+            UNIVERSE[0], UNIVERSE[1], self._w_num, self._w_den, odd, out, self._work(),
         )  # fmt: skip
         return out
 
@@ -139,9 +143,15 @@ class FuzzySystem:
         out = np.empty(s.shape[0])
         _mamdani(
             s, sd, self.centres, self._inv_two_var, self._cell_label, self._out_mf,
-            UNIVERSE[0], UNIVERSE[1], self._w_num, self._w_den, True, out,
+            UNIVERSE[0], UNIVERSE[1], self._w_num, self._w_den, True, out, self._work(),
         )  # fmt: skip
         return np.clip(out * (-1.0 / self.f_max), -1.0, 1.0)
+
+
+def work_size(sets: int, grid_points: int) -> int:
+    """The length of ``_mamdani``'s working space for ``sets`` input sets and an output grid
+    of ``grid_points``."""
+    return 4 * sets + grid_points
 
 
 def centroid_weights(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -185,20 +195,20 @@ def _centroid(level, out_mf, w_num, w_den, agg):
 
 
 @njit(cache=True)
-def _mamdani(s, sd, centres, inv_two_var, cell_label, out_mf, lo, hi, w_num, w_den, odd, out):
+def _mamdani(s, sd, centres, inv_two_var, cell_label, out_mf, lo, hi, w_num, w_den, odd, out,
+             work):  # fmt: skip
     """Min-AND, min-implication, max-aggregation, centroid, for each pair (s[b], sd[b]).
 
     With ``odd`` it returns (f(s, ṡ) - f(-s, -ṡ)) / 2 instead, sharing the memberships: the
     sets are symmetric, so the reflected input fires cell (i, j) with the strength that the
     direct input gives cell (n-1-i, n-1-j). A compiled loop: NumPy broadcasting spends
-    ~15 µs on the (batch, 7, grid) aggregation alone for six channels.
+    ~15 µs on the (batch, 7, grid) aggregation alone for six channels. ``work`` (4 n + G)
+    is its working space, so that the call allocates nothing (``work_size``).
     """
     n = centres.shape[0]
-    mu_s = np.empty(n)
-    mu_sd = np.empty(n)
-    level = np.empty(n)
-    level_reflected = np.empty(n)
-    agg = np.empty(w_num.shape[0])  # the centroids' scratch: one allocation, not one each
+    mu_s, mu_sd = work[0:n], work[n : 2 * n]
+    level, level_reflected = work[2 * n : 3 * n], work[3 * n : 4 * n]
+    agg = work[4 * n : 4 * n + w_num.shape[0]]  # the centroids' scratch
     for b in range(s.shape[0]):
         sb = min(max(s[b], lo), hi)
         sdb = min(max(sd[b], lo), hi)

@@ -22,7 +22,9 @@ Layouts (all float64, C-contiguous):
     rotational drag;
   - the fuzzy system's tables (``FuzzySystem``): the 7 set centres, the output label of
     each of the 49 rule cells (as floats), the output memberships (7, G) and the centroid
-    weights w_num and w_den (G each).
+    weights w_num and w_den (G each); then the working space of a loop update, so that its
+    compiled call allocates no array for the surface and the fuzzy inference: the fuzzy
+    inference's (``fuzzy.work_size``) and the surface's (``N_SURFACE_WORK``).
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ import numpy as np
 from numba import njit
 
 from flightstack.airframe import STANDARD_GRAVITY_MPS2
-from flightstack.controllers.fuzzy import _mamdani
+from flightstack.controllers.fuzzy import _mamdani, work_size
 from flightstack.frames import quat_from_dcm, quat_to_dcm
 
 LAW_SIGN = 0.0  # FixedGain without a boundary layer: k·sign(S)
@@ -55,24 +57,32 @@ AT_OUT_MF = AT_LABELS + 49
 N_FUZZY_SETS = 7
 
 
+N_SURFACE_WORK = 18  # S, Ṡ, the switching term, normalised S and Ṡ, the fuzzy output (3 each)
+
+
 def table_size(grid_points: int) -> int:
     """The length of a loop's ``table`` for a fuzzy output grid of ``grid_points``."""
-    return AT_OUT_MF + (N_FUZZY_SETS + 2) * grid_points
+    fuzzy_work = work_size(N_FUZZY_SETS, grid_points)
+    return AT_OUT_MF + (N_FUZZY_SETS + 2) * grid_points + fuzzy_work + N_SURFACE_WORK
 
 
 @njit(cache=True, inline="always")
 def _tables(table):
     """The views of a loop's ``table`` (module docstring): law, scal, the two loop vectors,
-    then the fuzzy centres, cell labels, output memberships, w_num and w_den."""
+    then the fuzzy centres, cell labels, output memberships, w_num and w_den, and the fuzzy
+    inference's and the surface's working space."""
     grid = int(table[AT_SCAL + SC_GRID])
     n = N_FUZZY_SETS
     at_w_num = AT_OUT_MF + n * grid
+    at_work = at_w_num + 2 * grid
+    at_surface_work = at_work + 4 * n + grid
     return (
         table[AT_LAW:AT_SCAL].reshape((9, 3)), table[AT_SCAL:AT_SCAL + N_SCAL],
         table[AT_VEC_A:AT_VEC_A + 3], table[AT_VEC_B:AT_VEC_B + 3],
         table[AT_CENTRES:AT_CENTRES + n], table[AT_LABELS:AT_OUT_MF],
         table[AT_OUT_MF:at_w_num].reshape((n, grid)), table[at_w_num:at_w_num + grid],
-        table[at_w_num + grid:at_w_num + 2 * grid],
+        table[at_w_num + grid:at_work], table[at_work:at_surface_work],
+        table[at_surface_work:at_surface_work + N_SURFACE_WORK],
     )  # fmt: skip
 
 
@@ -80,12 +90,13 @@ def _tables(table):
 def surface_step(p, p_dot, e_dot, dt, adapt, primed, surf, table, pending, r):  # fmt: skip
     """``SurfaceChannels.update`` + the law's ``step``: the auxiliary control into ``r``, the
     state after the step into ``pending`` (4, 3), same rows as ``surf``."""
-    law, scal, _, _, fz_c, fz_lab, fz_mf, fz_wn, fz_wd = _tables(table)
+    law, scal, _, _, fz_c, fz_lab, fz_mf, fz_wn, fz_wd, fz_work, work = _tables(table)
     fz_inv = scal[SC_INV_TWO_VAR]
-    s = np.empty(3)
+    s, s_dot, term = work[0:3], work[3:6], work[6:9]
+    s_norm, sd_norm, out = work[9:12], work[12:15], work[15:18]
     for i in range(3):
         s[i] = p[i] + e_dot[i]
-    s_dot = np.zeros(3)
+        s_dot[i] = 0.0
     if primed:
         alpha = dt / (scal[SC_FILTER] + dt)
         for i in range(3):
@@ -93,15 +104,12 @@ def surface_step(p, p_dot, e_dot, dt, adapt, primed, surf, table, pending, r):  
                 (s[i] - surf[ROW_S, i]) / dt - surf[ROW_SDOT, i]
             )
     code = scal[SC_LAW]
-    term = np.empty(3)
     if code == LAW_FUZZY:
-        s_norm = np.empty(3)
-        sd_norm = np.empty(3)
         for i in range(3):
             s_norm[i] = s[i] / law[ROW_SSCALE, i]
             sd_norm[i] = s_dot[i] / law[ROW_SDSCALE, i]
-        out = np.empty(3)
-        _mamdani(s_norm, sd_norm, fz_c, fz_inv, fz_lab, fz_mf, -1.5, 1.5, fz_wn, fz_wd, True, out)
+        _mamdani(s_norm, sd_norm, fz_c, fz_inv, fz_lab, fz_mf, -1.5, 1.5, fz_wn, fz_wd, True, out,
+                 fz_work)  # fmt: skip
         gain = -1.0 / scal[SC_FMAX]
         for i in range(3):
             shape = min(max(out[i] * gain, -1.0), 1.0)
@@ -159,7 +167,7 @@ def attitude_step(q, w, q_t, thrust, rate_ff, dt, primed, surf, table, torque): 
     p_dot = np.empty(3)
     e_dot = np.empty(3)
     adapt = np.ones(3, dtype=np.bool_)
-    law, _, inertia, rot_drag, _, _, _, _, _ = _tables(table)
+    law, _, inertia, rot_drag, _, _, _, _, _, _, _ = _tables(table)
     for i in range(3):
         e = 0.5 * (sign2 * qe[i])
         e_dot[i] = 0.5 * (rate_ff[i] - w[i])
@@ -218,7 +226,7 @@ def position_step(pos, vel, q, sp_pos, sp_vel, sp_acc, sp_jerk, yaw, yaw_rate, d
         total += q[i]
     if not (math.isfinite(total) and dt > 0.0):
         return math.nan
-    law, scal, drag, _, _, _, _, _, _ = _tables(table)
+    law, scal, drag, _, _, _, _, _, _, _, _ = _tables(table)
     mass = scal[SC_MASS]
     vmax = scal[SC_VMAX]
     p = np.empty(3)

@@ -342,8 +342,8 @@ def _kernel_tables(gains: SurfaceGains, law: object) -> np.ndarray | None:
     table[kn.AT_SCAL : kn.AT_SCAL + kn.N_SCAL] = scal
     table[kn.AT_CENTRES : kn.AT_LABELS] = fuzzy.centres
     table[kn.AT_LABELS : kn.AT_OUT_MF] = fuzzy._cell_label
-    fuzzy_tables = (fuzzy._out_mf.ravel(), fuzzy._w_num, fuzzy._w_den)
-    table[kn.AT_OUT_MF :] = np.concatenate(fuzzy_tables)
+    fuzzy_tables = np.concatenate((fuzzy._out_mf.ravel(), fuzzy._w_num, fuzzy._w_den))
+    table[kn.AT_OUT_MF : kn.AT_OUT_MF + fuzzy_tables.shape[0]] = fuzzy_tables  # then work space
     return table
 
 
