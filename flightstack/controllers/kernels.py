@@ -24,7 +24,8 @@ Layouts (all float64, C-contiguous):
     each of the 49 rule cells (as floats), the output memberships (7, G) and the centroid
     weights w_num and w_den (G each); then the working space of a loop update, so that its
     compiled call allocates no array for the surface and the fuzzy inference: the fuzzy
-    inference's (``fuzzy.work_size``) and the surface's (``N_SURFACE_WORK``).
+    inference's (``fuzzy.work_size``), the surface's (``N_SURFACE_WORK``) and the loop's
+    own (``N_LOOP_WORK``).
 """
 
 from __future__ import annotations
@@ -58,19 +59,20 @@ N_FUZZY_SETS = 7
 
 
 N_SURFACE_WORK = 18  # S, Ṡ, the switching term, normalised S and Ṡ, the fuzzy output (3 each)
+N_LOOP_WORK = 15  # a loop's p, ṗ, ė, adapt (1.0 or 0.0) and r (3 each)
 
 
 def table_size(grid_points: int) -> int:
     """The length of a loop's ``table`` for a fuzzy output grid of ``grid_points``."""
     fuzzy_work = work_size(N_FUZZY_SETS, grid_points)
-    return AT_OUT_MF + (N_FUZZY_SETS + 2) * grid_points + fuzzy_work + N_SURFACE_WORK
+    return AT_OUT_MF + (N_FUZZY_SETS + 2) * grid_points + fuzzy_work + N_SURFACE_WORK + N_LOOP_WORK
 
 
 @njit(cache=True, inline="always")
 def _tables(table):
     """The views of a loop's ``table`` (module docstring): law, scal, the two loop vectors,
     then the fuzzy centres, cell labels, output memberships, w_num and w_den, and the fuzzy
-    inference's and the surface's working space."""
+    inference's, the surface's and the loop's working space."""
     grid = int(table[AT_SCAL + SC_GRID])
     n = N_FUZZY_SETS
     at_w_num = AT_OUT_MF + n * grid
@@ -83,6 +85,7 @@ def _tables(table):
         table[AT_OUT_MF:at_w_num].reshape((n, grid)), table[at_w_num:at_w_num + grid],
         table[at_w_num + grid:at_work], table[at_work:at_surface_work],
         table[at_surface_work:at_surface_work + N_SURFACE_WORK],
+        table[at_surface_work + N_SURFACE_WORK:at_surface_work + N_SURFACE_WORK + N_LOOP_WORK],
     )  # fmt: skip
 
 
@@ -90,7 +93,7 @@ def _tables(table):
 def surface_step(p, p_dot, e_dot, dt, adapt, primed, surf, table, pending, r):  # fmt: skip
     """``SurfaceChannels.update`` + the law's ``step``: the auxiliary control into ``r``, the
     state after the step into ``pending`` (4, 3), same rows as ``surf``."""
-    law, scal, _, _, fz_c, fz_lab, fz_mf, fz_wn, fz_wd, fz_work, work = _tables(table)
+    law, scal, _, _, fz_c, fz_lab, fz_mf, fz_wn, fz_wd, fz_work, work, _ = _tables(table)
     fz_inv = scal[SC_INV_TWO_VAR]
     s, s_dot, term = work[0:3], work[3:6], work[6:9]
     s_norm, sd_norm, out = work[9:12], work[12:15], work[15:18]
@@ -163,18 +166,15 @@ def attitude_step(q, w, q_t, thrust, rate_ff, dt, primed, surf, table, torque): 
         aw * bz + ax * by - ay * bx + az * bw,
     )
     sign2 = 2.0 * math.copysign(1.0, ew)
-    p = np.empty(3)
-    p_dot = np.empty(3)
-    e_dot = np.empty(3)
-    adapt = np.ones(3, dtype=np.bool_)
-    law, _, inertia, rot_drag, _, _, _, _, _, _, _ = _tables(table)
+    law, _, inertia, rot_drag, _, _, _, _, _, _, _, work = _tables(table)
+    p, p_dot, e_dot, adapt, r = work[0:3], work[3:6], work[6:9], work[9:12], work[12:15]
     for i in range(3):
+        adapt[i] = 1.0
         e = 0.5 * (sign2 * qe[i])
         e_dot[i] = 0.5 * (rate_ff[i] - w[i])
         p[i] = law[ROW_SLOPE, i] * e
         p_dot[i] = law[ROW_SLOPE, i] * e_dot[i]
     pending = np.empty((4, 3))
-    r = np.empty(3)
     surface_step(p, p_dot, e_dot, dt, adapt, primed, surf, table, pending, r)
     j = inertia
     jw0, jw1, jw2 = j[0] * w[0], j[1] * w[1], j[2] * w[2]
@@ -226,13 +226,10 @@ def position_step(pos, vel, q, sp_pos, sp_vel, sp_acc, sp_jerk, yaw, yaw_rate, d
         total += q[i]
     if not (math.isfinite(total) and dt > 0.0):
         return math.nan
-    law, scal, drag, _, _, _, _, _, _, _, _ = _tables(table)
+    law, scal, drag, _, _, _, _, _, _, _, _, work = _tables(table)
     mass = scal[SC_MASS]
     vmax = scal[SC_VMAX]
-    p = np.empty(3)
-    p_dot = np.empty(3)
-    e_dot = np.empty(3)
-    adapt = np.empty(3, dtype=np.bool_)
+    p, p_dot, e_dot, adapt, r = work[0:3], work[3:6], work[6:9], work[9:12], work[12:15]
     for i in range(3):
         a = law[ROW_SLOPE, i]
         e = sp_pos[i] - pos[i]
@@ -242,9 +239,8 @@ def position_step(pos, vel, q, sp_pos, sp_vel, sp_acc, sp_jerk, yaw, yaw_rate, d
         p[i] = min(max(ae, -vmax), vmax)
         capped = abs(ae) > vmax
         p_dot[i] = 0.0 if capped else a * e_dot[i]
-        adapt[i] = not (capped or saturated[i])
+        adapt[i] = 0.0 if capped or saturated[i] else 1.0
     pending = np.empty((4, 3))
-    r = np.empty(3)
     surface_step(p, p_dot, e_dot, dt, adapt, primed, surf, table, pending, r)
     rot = quat_to_dcm(q)
     v_body = np.empty(3)
