@@ -154,7 +154,11 @@ class Simulator:
         self._sense()
 
     def _sense(self) -> None:
-        """The sensors sample now and the autopilot takes the readings."""
+        """The sensors sample now and the autopilot takes the readings. In the usual cycle
+        (the IMU's reading compiled, the filter on its usual prediction) the IMU reading and
+        the EKF's prediction with it run as one compiled call (``sensing``), and the autopilot
+        is handed only the aiding samples due, if any; the numbers are those of the general
+        path, bit for bit."""
         plant = self.plant
         truth = plant.state_view
         sensors, autopilot = self.sensors, self.autopilot
