@@ -176,8 +176,11 @@ def cycle_breakdown() -> dict[str, Any]:
         (autopilot.attitude_loop, "rotor_speeds", "control.attitude_loop+allocator"),
         (sim.wind, "sample", "wind"),
         (sim.plant, "step_many", "plant"),
-        (sim.sensors, "sample_cycle", "sensors"),
-        (autopilot, "sense", "estimator"),
+        # The sensing step: sensors and estimator (in the usual cycle the IMU reading and
+        # the EKF's prediction are one compiled call), of which the estimator's own calls
+        # (the aiding samples' corrections, and every sample until the filter runs).
+        (sim, "_sense", "sense"),
+        (autopilot, "sense", "sense.estimator"),
         (server, "publish", "publish"),
     ):
         _time_calls(obj, method, totals_s, key)
