@@ -22,7 +22,10 @@ Layouts (all float64, C-contiguous):
     rotational drag;
   - the fuzzy system's tables (``FuzzySystem``): the 7 set centres, the output label of
     each of the 49 rule cells (as floats), the output memberships (7, G) and the centroid
-    weights w_num and w_den (G each).
+    weights w_num and w_den (G each); then the working space of a loop update, so that its
+    compiled call allocates no array for the surface and the fuzzy inference: the fuzzy
+    inference's (``fuzzy.work_size``), the surface's (``N_SURFACE_WORK``) and the loop's
+    own (``N_LOOP_WORK``).
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ import numpy as np
 from numba import njit
 
 from flightstack.airframe import STANDARD_GRAVITY_MPS2
-from flightstack.controllers.fuzzy import _mamdani
+from flightstack.controllers.fuzzy import _mamdani, work_size
 from flightstack.frames import quat_from_dcm, quat_to_dcm
 
 LAW_SIGN = 0.0  # FixedGain without a boundary layer: k·sign(S)
@@ -55,24 +58,34 @@ AT_OUT_MF = AT_LABELS + 49
 N_FUZZY_SETS = 7
 
 
+N_SURFACE_WORK = 18  # S, Ṡ, the switching term, normalised S and Ṡ, the fuzzy output (3 each)
+N_LOOP_WORK = 15  # a loop's p, ṗ, ė, adapt (1.0 or 0.0) and r (3 each)
+
+
 def table_size(grid_points: int) -> int:
     """The length of a loop's ``table`` for a fuzzy output grid of ``grid_points``."""
-    return AT_OUT_MF + (N_FUZZY_SETS + 2) * grid_points
+    fuzzy_work = work_size(N_FUZZY_SETS, grid_points)
+    return AT_OUT_MF + (N_FUZZY_SETS + 2) * grid_points + fuzzy_work + N_SURFACE_WORK + N_LOOP_WORK
 
 
 @njit(cache=True, inline="always")
 def _tables(table):
     """The views of a loop's ``table`` (module docstring): law, scal, the two loop vectors,
-    then the fuzzy centres, cell labels, output memberships, w_num and w_den."""
+    then the fuzzy centres, cell labels, output memberships, w_num and w_den, and the fuzzy
+    inference's, the surface's and the loop's working space."""
     grid = int(table[AT_SCAL + SC_GRID])
     n = N_FUZZY_SETS
     at_w_num = AT_OUT_MF + n * grid
+    at_work = at_w_num + 2 * grid
+    at_surface_work = at_work + 4 * n + grid
     return (
         table[AT_LAW:AT_SCAL].reshape((9, 3)), table[AT_SCAL:AT_SCAL + N_SCAL],
         table[AT_VEC_A:AT_VEC_A + 3], table[AT_VEC_B:AT_VEC_B + 3],
         table[AT_CENTRES:AT_CENTRES + n], table[AT_LABELS:AT_OUT_MF],
         table[AT_OUT_MF:at_w_num].reshape((n, grid)), table[at_w_num:at_w_num + grid],
-        table[at_w_num + grid:at_w_num + 2 * grid],
+        table[at_w_num + grid:at_work], table[at_work:at_surface_work],
+        table[at_surface_work:at_surface_work + N_SURFACE_WORK],
+        table[at_surface_work + N_SURFACE_WORK:at_surface_work + N_SURFACE_WORK + N_LOOP_WORK],
     )  # fmt: skip
 
 
@@ -80,12 +93,13 @@ def _tables(table):
 def surface_step(p, p_dot, e_dot, dt, adapt, primed, surf, table, pending, r):  # fmt: skip
     """``SurfaceChannels.update`` + the law's ``step``: the auxiliary control into ``r``, the
     state after the step into ``pending`` (4, 3), same rows as ``surf``."""
-    law, scal, _, _, fz_c, fz_lab, fz_mf, fz_wn, fz_wd = _tables(table)
+    law, scal, _, _, fz_c, fz_lab, fz_mf, fz_wn, fz_wd, fz_work, work, _ = _tables(table)
     fz_inv = scal[SC_INV_TWO_VAR]
-    s = np.empty(3)
+    s, s_dot, term = work[0:3], work[3:6], work[6:9]
+    s_norm, sd_norm, out = work[9:12], work[12:15], work[15:18]
     for i in range(3):
         s[i] = p[i] + e_dot[i]
-    s_dot = np.zeros(3)
+        s_dot[i] = 0.0
     if primed:
         alpha = dt / (scal[SC_FILTER] + dt)
         for i in range(3):
@@ -93,15 +107,12 @@ def surface_step(p, p_dot, e_dot, dt, adapt, primed, surf, table, pending, r):  
                 (s[i] - surf[ROW_S, i]) / dt - surf[ROW_SDOT, i]
             )
     code = scal[SC_LAW]
-    term = np.empty(3)
     if code == LAW_FUZZY:
-        s_norm = np.empty(3)
-        sd_norm = np.empty(3)
         for i in range(3):
             s_norm[i] = s[i] / law[ROW_SSCALE, i]
             sd_norm[i] = s_dot[i] / law[ROW_SDSCALE, i]
-        out = np.empty(3)
-        _mamdani(s_norm, sd_norm, fz_c, fz_inv, fz_lab, fz_mf, -1.5, 1.5, fz_wn, fz_wd, True, out)
+        _mamdani(s_norm, sd_norm, fz_c, fz_inv, fz_lab, fz_mf, -1.5, 1.5, fz_wn, fz_wd, True, out,
+                 fz_work)  # fmt: skip
         gain = -1.0 / scal[SC_FMAX]
         for i in range(3):
             shape = min(max(out[i] * gain, -1.0), 1.0)
@@ -155,18 +166,15 @@ def attitude_step(q, w, q_t, thrust, rate_ff, dt, primed, surf, table, torque): 
         aw * bz + ax * by - ay * bx + az * bw,
     )
     sign2 = 2.0 * math.copysign(1.0, ew)
-    p = np.empty(3)
-    p_dot = np.empty(3)
-    e_dot = np.empty(3)
-    adapt = np.ones(3, dtype=np.bool_)
-    law, _, inertia, rot_drag, _, _, _, _, _ = _tables(table)
+    law, _, inertia, rot_drag, _, _, _, _, _, _, _, work = _tables(table)
+    p, p_dot, e_dot, adapt, r = work[0:3], work[3:6], work[6:9], work[9:12], work[12:15]
     for i in range(3):
+        adapt[i] = 1.0
         e = 0.5 * (sign2 * qe[i])
         e_dot[i] = 0.5 * (rate_ff[i] - w[i])
         p[i] = law[ROW_SLOPE, i] * e
         p_dot[i] = law[ROW_SLOPE, i] * e_dot[i]
     pending = np.empty((4, 3))
-    r = np.empty(3)
     surface_step(p, p_dot, e_dot, dt, adapt, primed, surf, table, pending, r)
     j = inertia
     jw0, jw1, jw2 = j[0] * w[0], j[1] * w[1], j[2] * w[2]
@@ -218,13 +226,10 @@ def position_step(pos, vel, q, sp_pos, sp_vel, sp_acc, sp_jerk, yaw, yaw_rate, d
         total += q[i]
     if not (math.isfinite(total) and dt > 0.0):
         return math.nan
-    law, scal, drag, _, _, _, _, _, _ = _tables(table)
+    law, scal, drag, _, _, _, _, _, _, _, _, work = _tables(table)
     mass = scal[SC_MASS]
     vmax = scal[SC_VMAX]
-    p = np.empty(3)
-    p_dot = np.empty(3)
-    e_dot = np.empty(3)
-    adapt = np.empty(3, dtype=np.bool_)
+    p, p_dot, e_dot, adapt, r = work[0:3], work[3:6], work[6:9], work[9:12], work[12:15]
     for i in range(3):
         a = law[ROW_SLOPE, i]
         e = sp_pos[i] - pos[i]
@@ -234,9 +239,8 @@ def position_step(pos, vel, q, sp_pos, sp_vel, sp_acc, sp_jerk, yaw, yaw_rate, d
         p[i] = min(max(ae, -vmax), vmax)
         capped = abs(ae) > vmax
         p_dot[i] = 0.0 if capped else a * e_dot[i]
-        adapt[i] = not (capped or saturated[i])
+        adapt[i] = 0.0 if capped or saturated[i] else 1.0
     pending = np.empty((4, 3))
-    r = np.empty(3)
     surface_step(p, p_dot, e_dot, dt, adapt, primed, surf, table, pending, r)
     rot = quat_to_dcm(q)
     v_body = np.empty(3)

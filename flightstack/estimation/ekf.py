@@ -337,12 +337,13 @@ def _output(f, pos_out, vel_out, q_out):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _output_rates(f, pos_out, vel_out, q_out, rates, count, gain):  # type: ignore[no-untyped-def]
-    """``_output`` and ``Ekf._body_rates`` in one call, ``count`` > 0 gyro samples summed in
+def _output_rates(f, out, count, gain):  # type: ignore[no-untyped-def]
+    """``_output`` and ``Ekf._body_rates`` in one call, into ``out`` (13: position, velocity,
+    attitude, body rates; one array argument, not four), ``count`` > 0 gyro samples summed in
     the buffer's gyro sum (zeroed here): the low-passed rate (``gain`` dt/(τ+dt), or -1 for
-    none) in place in the buffer's rate output and copied into ``rates``."""
+    none) in place in the buffer's rate output and copied into the rates."""
     _, _, _, bias, _, gyro_sum, rate_out, _, _, _, _, _ = _views(f)
-    _output(f, pos_out, vel_out, q_out)
+    _output(f, out[0:3], out[3:6], out[6:10])
     for k in range(3):
         mean = gyro_sum[k] / count - bias[k]
         gyro_sum[k] = 0.0
@@ -350,7 +351,7 @@ def _output_rates(f, pos_out, vel_out, q_out, rates, count, gain):  # type: igno
             rate_out[k] = mean
         else:
             rate_out[k] = rate_out[k] + gain * (mean - rate_out[k])
-        rates[k] = rate_out[k]
+        out[10 + k] = rate_out[k]
 
 
 def _finite3(values: np.ndarray) -> np.ndarray | None:
@@ -602,15 +603,15 @@ class Ekf:
         """The output: filter state plus the decaying correction offsets (module docstring)."""
         if not self.initialised:
             return self._raw.state
-        pos, vel, q = np.empty(3), np.empty(3), np.empty(4)
         if self._gyro_count > 0 and self._rate_known:  # the usual case: one call
-            rates = np.empty(3)
             tau = self.params.rate_filter_s
             dt = 1.0 / 250.0 if self._gyro_dt_s is None else self._gyro_dt_s
             gain = dt / (tau + dt) if tau > 0.0 else -1.0
-            _output_rates(self._filter, pos, vel, q, rates, self._gyro_count, gain)
+            out = np.empty(13)  # the four arrays as views of one: one kernel argument
+            _output_rates(self._filter, out, self._gyro_count, gain)
             self._gyro_count = 0
-            return VehicleState(pos, vel, q, rates)
+            return VehicleState(out[0:3], out[3:6], out[6:10], out[10:13])
+        pos, vel, q = np.empty(3), np.empty(3), np.empty(4)
         _output(self._filter, pos, vel, q)
         return VehicleState(pos, vel, q, self._body_rates())
 
@@ -718,8 +719,7 @@ class Ekf:
 
     def _imu(self, imu: ImuSample) -> None:
         time_s = imu.time_s
-        last_time = self._last_time
-        prev_time = last_time["imu"]
+        prev_time = self._last_time["imu"]
         # The usual sample (a float time after the last) skips ``_accept``'s checks.
         if not (type(time_s) is float and prev_time < time_s < math.inf):
             if not self._accept("imu", time_s, lag=False):
@@ -728,12 +728,8 @@ class Ekf:
         if accel is None or gyro is None:
             self.stats.rejected_bad["imu"] += 1
             return
-        last_time["imu"] = time_s
-        self._gyro_dt_s = time_s - prev_time if math.isfinite(prev_time) else None
-        self._gyro_count += 1
         prev_gyro, prev_accel = self._last_gyro, self._last_accel
-        self._last_gyro, self._last_accel = gyro, accel
-        self.stats.accepted["imu"] += 1
+        self._took_imu(time_s, gyro, accel)
         filter_time = self.time_s
         if not self.initialised or filter_time is None or prev_gyro is None or prev_accel is None:
             self._gyro_sum += gyro
@@ -749,6 +745,47 @@ class Ekf:
         if self._q_rate_params is not self.params:
             self._update_q_rate()
         _imu_step(self._filter, gyro, accel, prev_gyro, prev_accel, dt_total)
+        self.time_s = time_s
+
+    def _took_imu(self, time_s: float, gyro: np.ndarray, accel: np.ndarray) -> None:
+        """An accepted IMU sample noted: its time, the rate output's count and interval, the
+        sample kept as the next one's previous."""
+        last_time = self._last_time
+        prev_time = last_time["imu"]
+        last_time["imu"] = time_s
+        self._gyro_dt_s = time_s - prev_time if math.isfinite(prev_time) else None
+        self._gyro_count += 1
+        self._last_gyro, self._last_accel = gyro, accel
+        self.stats.accepted["imu"] += 1
+
+    def usual_prediction(
+        self, time_s: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
+        """For a caller that computes an IMU sample and predicts with it in one compiled call
+        (``_imu_step``; ``sitl.vehicle.sensing``): if a finite sample at ``time_s`` would be
+        integrated by the usual prediction (the filter initialised, a float time after the
+        last sample and the filter time), the filter buffer, the previous sample's gyro and
+        accelerometer readings and the interval to integrate; None otherwise (``update``
+        takes the sample). ``predicted`` must follow the compiled prediction."""
+        filter_time = self.time_s
+        prev_gyro, prev_accel = self._last_gyro, self._last_accel
+        if (
+            not self.initialised
+            or filter_time is None
+            or prev_gyro is None
+            or prev_accel is None
+            or type(time_s) is not float
+            or not self._last_time["imu"] < time_s < math.inf
+            or not time_s - filter_time > 0.0
+        ):
+            return None
+        if self._q_rate_params is not self.params:
+            self._update_q_rate()
+        return self._filter, prev_gyro, prev_accel, time_s - filter_time
+
+    def predicted(self, time_s: float, gyro: np.ndarray, accel: np.ndarray) -> None:
+        """The filter predicted to ``time_s`` with this finite sample (``usual_prediction``)."""
+        self._took_imu(time_s, gyro, accel)
         self.time_s = time_s
 
     def _update_q_rate(self) -> None:

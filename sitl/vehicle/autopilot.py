@@ -20,10 +20,11 @@ import numpy as np
 from flightstack.airframe import Airframe
 from flightstack.controllers import AttitudeTarget, Cascade
 from flightstack.controllers.catalog import build_controller
+from flightstack.controllers.sliding_mode import SlidingModeAttitude
 from flightstack.estimation import Ekf
 from flightstack.frames import quat_from_axis_angle, quat_multiply
 from flightstack.geodetic import DEFAULT_FIELD_NED_GA, Home, geodetic_to_ned
-from flightstack.measurements import SensorReadings
+from flightstack.measurements import ImuSample, SensorReadings
 from flightstack.reference import Setpoint
 from flightstack.state import VehicleState
 from sitl.vehicle import navigator as nav
@@ -136,6 +137,13 @@ class Autopilot:
             _newest("baro", readings.baro, latest.baro, seen),
             _newest("mag", readings.mag, latest.mag, seen),
         )
+
+    def sensed_imu(self, imu: ImuSample) -> None:
+        """An IMU sample the estimator has taken already (the simulator predicts with it in
+        the call that makes it: ``Ekf.usual_prediction``), held as the latest."""
+        self._last_seen["imu"] = imu.time_s
+        latest = self.latest
+        self.latest = SensorReadings(imu, latest.gps, latest.baro, latest.mag)
 
     @property
     def estimate(self) -> VehicleState:
@@ -306,8 +314,12 @@ class Autopilot:
         if self.target is None:
             command = np.zeros(4)
         else:
-            wrench = self.attitude_loop.update(estimate, self.target, dt_s)
-            command = self.allocator.rotor_speeds(wrench.thrust_n, wrench.torque_frd_nm)
+            loop = self.attitude_loop
+            if isinstance(loop, SlidingModeAttitude):  # loop and allocation: one compiled call
+                command = loop.rotor_speeds(estimate, self.target, dt_s, self.allocator)
+            else:
+                wrench = loop.update(estimate, self.target, dt_s)
+                command = self.allocator.rotor_speeds(wrench.thrust_n, wrench.torque_frd_nm)
             # One sum: finite iff every speed is (bounded speeds cannot overflow it).
             if not math.isfinite(sum(command.tolist())):
                 command = self.rotor_cmd_radps

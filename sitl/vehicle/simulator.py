@@ -20,6 +20,7 @@ import numpy as np
 
 from flightstack.airframe import load_airframe
 from flightstack.geodetic import DEFAULT_HOME, Home
+from flightstack.measurements import ImuSample, SensorReadings
 from flightstack.state import VehicleState
 from sitl import dynamics
 from sitl.mavlink.telemetry import CapturedImage, VehicleSnapshot, cached_property
@@ -27,6 +28,7 @@ from sitl.plant import Plant
 from sitl.sensors import GpsNoise, SensorSuite
 from sitl.vehicle.autopilot import Autopilot
 from sitl.vehicle.commander import SysStatusBits
+from sitl.vehicle.sensing import read_and_predict
 from sitl.wind import Wind
 from sitl.wind.dryden import DrydenTurbulence
 
@@ -116,8 +118,7 @@ class Simulator:
             field_ned_ga=self.sensors.mag.field_ned_ga,
         )  # fmt: skip
         self._command = np.zeros(dynamics.NUM_ROTORS)
-        self._imu_sums = np.zeros(6)  # the IMU's input summed over the last cycle's steps
-        self._imu_count = 0
+        self._sensed = False  # whether the sensors sampled yet
         self._health_bits: tuple[float, SysStatusBits] | None = None  # (time, bits)
         # The config is frozen: the control period, read every cycle, is worked out once.
         self._control_dt_s = config.dt_s * config.control_period_steps
@@ -138,7 +139,7 @@ class Simulator:
         the sensors sample the period at its end, so the telemetry sent after the cycle
         carries samples of the vehicle's time, not of one period before."""
         plant = self.plant
-        if self._imu_count == 0:  # nothing sensed yet
+        if not self._sensed:
             self._sense()
         time_s = plant.time_s
         control_dt_s = self._control_dt_s
@@ -146,23 +147,49 @@ class Simulator:
         self._trigger_camera()
         truth = plant.state_view  # read before the plant steps, kept by no one
         air = self.wind.sample(time_s, control_dt_s, truth.pos_ned_m, truth.vel_ned_mps)
-        self._imu_sums.fill(0.0)
-        self._imu_count = self.config.control_period_steps
-        plant.step_many(
-            self._imu_count, self._command, air.velocity_ned_mps, air.force_ned_n, self._imu_sums
-        )
+        # The plant sums its steps' specific force and rate into the IMU's own sums.
+        steps, imu = self.config.control_period_steps, self.sensors.imu
+        plant.step_many(steps, self._command, air.velocity_ned_mps, air.force_ned_n, imu.sums)
+        imu.offered(steps)
         self._sense()
 
     def _sense(self) -> None:
-        """The sensors sample now and the autopilot takes the readings."""
+        """The sensors sample now and the autopilot takes the readings. In the usual cycle
+        (the IMU's reading compiled, the filter on its usual prediction) the IMU reading and
+        the EKF's prediction with it run as one compiled call (``sensing``), and the autopilot
+        is handed only the aiding samples due, if any; the numbers are those of the general
+        path, bit for bit."""
         plant = self.plant
         truth = plant.state_view
-        if self._imu_count == 0:  # nothing integrated yet: the IMU feels the force right now
-            self._imu_sums[:3] = plant.specific_force_frd_mps2
-            self._imu_sums[3:] = truth.omega_frd_radps
-            self._imu_count = 1
-        readings = self.sensors.sample_cycle(plant.time_s, truth, self._imu_sums, self._imu_count)
-        self.autopilot.sense(readings)
+        sensors, autopilot = self.sensors, self.autopilot
+        imu = sensors.imu
+        if not self._sensed:  # nothing integrated yet: the IMU feels the force right now
+            imu.offer(np.concatenate((plant.specific_force_frd_mps2, truth.omega_frd_radps)), 1)
+            self._sensed = True
+        time_s = plant.time_s
+        prediction = autopilot.ekf.usual_prediction(time_s) if imu.compiled else None
+        if prediction is None:
+            autopilot.sense(SensorReadings(imu.read(time_s), *sensors.sample_aiding(time_s, truth)))
+            return
+        # The usual cycle: the IMU reading and the filter's prediction in one compiled call.
+        sample = None
+        due = imu.due(time_s)
+        if due is not None:
+            dt_s, normals, count = due
+            accel, gyro = np.empty(3), np.empty(3)
+            filter_buffer, prev_gyro, prev_accel, dt_total = prediction
+            predicted = read_and_predict(
+                imu.buffer, count, dt_s, normals, accel, gyro, filter_buffer, prev_accel,
+                prev_gyro, dt_total,
+            )  # fmt: skip
+            sample = ImuSample(time_s, accel, gyro)
+            if predicted:
+                autopilot.ekf.predicted(time_s, gyro, accel)
+                autopilot.sensed_imu(sample)
+                sample = None  # taken
+        gps, baro, mag = sensors.sample_aiding(time_s, truth)
+        if sample is not None or gps is not None or baro is not None or mag is not None:
+            autopilot.sense(SensorReadings(sample, gps, baro, mag))
 
     def _trigger_camera(self) -> None:
         """Shoot the frames the navigator asked for, with the pose the autopilot flew on."""
