@@ -76,7 +76,7 @@ def test_vehicle_bench_breaks_a_cycle_down_by_part():
     assert figures["headless_mission_ok"] and figures["headless_rtf"] > 1
     parts = figures["breakdown_us_per_cycle"]
     top = {k: v for k, v in parts.items() if "." not in k and k != "other"}
-    assert set(top) == {"poll", "sensors", "estimator", "control", "wind", "plant", "publish"}
+    assert set(top) == {"poll", "sense", "control", "wind", "plant", "publish"}
     assert all(v > 0 for v in top.values())
     inner = sum(v for k, v in parts.items() if k.startswith("control."))
     assert 0 < inner < parts["control"]  # the navigator and loops run inside the cycle
