@@ -244,9 +244,9 @@ class Imu:
             due = self.due(time_s)
             if due is None:
                 return None
-            dt, normals, count = due
+            since_s, normals, count = due
             gyro, accel = np.empty(3), np.empty(3)
-            _both_readings(self.buffer, count, dt, normals, gyro, accel)
+            _both_readings(self.buffer, count, since_s, normals, gyro, accel)
             return ImuSample(float(time_s), accel, gyro)
         dt = self._clock.tick(time_s)
         if dt is None:
