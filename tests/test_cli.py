@@ -118,3 +118,10 @@ def test_companion_bench_flies_and_says_what_the_machine_took():
     assert flight["max_setpoint_gap_ms"] < 1000  # never a failsafe-sized gap
     assert flight["host_steal_ms"] >= 0 and flight["companion_involuntary_switches"] >= 0
     assert "host steal" in result.stdout
+
+
+@pytest.mark.parametrize("option", ["--flights=0", "--seconds=inf", "--rate=nan", "--speedup=-1"])
+def test_companion_bench_refuses_bad_options_naming_them(option):
+    result = run("tools/bench_companion.py", option, "--skip-flight")
+    assert result.returncode == 2
+    assert f"{option.split('=')[0]} must be a positive number" in result.stderr

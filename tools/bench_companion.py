@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import resource
 import subprocess
@@ -220,6 +221,10 @@ def main(argv: list[str] | None = None) -> int:
         help="the vehicle's sitl --realtime-priority (0: time-shared, sitl's default)",
     )
     args = parser.parse_args(argv)
+    for name, value in (("--seconds", args.seconds), ("--speedup", args.speedup),
+                        ("--rate", args.rate), ("--flights", args.flights)):  # fmt: skip
+        if not (math.isfinite(value) and value > 0):
+            parser.error(f"{name} must be a positive number, got {value:g}")
     figures: dict[str, float | str] = dict(time_control_step(args.seconds))
     print(
         f"control step (EKF since the last tick + reference + ASMC position loop + "
