@@ -93,6 +93,8 @@ def test_vehicle_bench_flies_the_instruction_counts_flight_and_needs_valgrind(tm
     )
     assert result.returncode == 1
     assert "--instructions needs valgrind" in result.stderr
+    result = run("tools/bench_vehicle.py", "--fly-for", "nan")
+    assert result.returncode == 2 and "--fly-for must be a number of seconds" in result.stderr
     sys.path.insert(0, str(ROOT / "tools"))
     from bench_vehicle import _callgrind_total
 

@@ -259,6 +259,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fly-for", type=float, help=argparse.SUPPRESS)  # its flights
     args = parser.parse_args(argv)
     if args.fly_for is not None:
+        if not 0 < args.fly_for < 3600:
+            parser.error(
+                f"--fly-for must be a number of seconds in (0, 3600), got {args.fly_for:g}"
+            )
         fly_for(args.fly_for)
         return 0
     figures: dict[str, Any] = dict(headless_rtf(warm=not args.cold))
