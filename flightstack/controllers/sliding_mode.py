@@ -591,6 +591,7 @@ class SlidingModeAttitude:
         loop and the allocation run in one compiled call (``actuation``): the vehicle's
         250 Hz path, where two calls and the ``Wrench`` between them cost more than both."""
         surface = self.surface
+        ok: bool | None = None  # None: the compiled call did not run
         if surface.compiled and _arrays(estimate, target):
             torque, speeds = np.empty(3), np.empty(allocator.rotors)
             try:
@@ -605,10 +606,8 @@ class SlidingModeAttitude:
                 surface.committed()
                 self._last = Wrench(float(target.thrust_n), torque)
                 return speeds
-            if ok is not None:  # not finite: the last wrench, as ``update`` holds it
-                last = self._last
-                return allocator.rotor_speeds(last.thrust_n, last.torque_frd_nm)
-        wrench = self.update(estimate, target, dt_s)
+        # Not finite: the last wrench, as ``update`` holds it; not compiled: the two calls.
+        wrench = self.update(estimate, target, dt_s) if ok is None else self._last
         return allocator.rotor_speeds(wrench.thrust_n, wrench.torque_frd_nm)
 
     def _update_reference(

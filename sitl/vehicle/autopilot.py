@@ -128,8 +128,7 @@ class Autopilot:
         if readings.gps is None and readings.baro is None and readings.mag is None:
             # Most cycles bring an IMU sample only: hold the other three as they are.
             if imu is not None:
-                seen["imu"] = imu.time_s
-                self.latest = SensorReadings(imu, latest.gps, latest.baro, latest.mag)
+                self.sensed_imu(imu)
             return
         self.latest = SensorReadings(
             _newest("imu", readings.imu, latest.imu, seen),
@@ -139,8 +138,9 @@ class Autopilot:
         )
 
     def sensed_imu(self, imu: ImuSample) -> None:
-        """An IMU sample the estimator has taken already (the simulator predicts with it in
-        the call that makes it: ``Ekf.usual_prediction``), held as the latest."""
+        """An IMU sample the estimator has taken already, held as the latest (the other three
+        as they are): from ``sense``, or from the simulator, which predicts with the sample
+        in the call that makes it (``Ekf.usual_prediction``)."""
         self._last_seen["imu"] = imu.time_s
         latest = self.latest
         self.latest = SensorReadings(imu, latest.gps, latest.baro, latest.mag)
