@@ -25,7 +25,7 @@ from torch import nn
 
 from mission.cnn import ARCHITECTURES, INPUT_PX, build_model
 from mission.errors import CnnError, ImageError, WeightsError
-from mission.weights_catalog import DEFAULT_WEIGHTS
+from mission.weights_catalog import DEFAULT_WEIGHTS, SYMMETRIES
 
 #: Tiles per forward pass. The networks run their convolutions on ``FEATURE_CHUNK`` tiles
 #: at a time (conv1's output in cache) and the thesis CNN's dense layer on the whole batch
@@ -215,6 +215,7 @@ class Classifier:
         self.metadata = metadata
         self.source = source
         self.workers = 1
+        self.symmetries = 1  # see ``predict_tiles``
         self._pool: ThreadPoolExecutor | None = None
         self._pool_size = 0
 
@@ -248,12 +249,19 @@ class Classifier:
         the GIL). With torch's own pool at one thread this uses the cores without
         OpenMP barriers, which collapse when other processes share the CPU (measured:
         tools/bench_detect.py). Default: ``self.workers``.
+
+        ``self.symmetries`` > 1 classifies each tile also turned (and mirrored: an aerial tile
+        has no up) and averages the log-odds, test-time augmentation at that many times the
+        cost (docs/detection.md: fewer false positives, a little more recall).
         """
         if not isinstance(tiles, np.ndarray) or tiles.dtype != np.uint8:
             raise CnnError(f"tiles: expected a uint8 numpy array, got {type(tiles).__name__}")
         side = self.metadata.input_px
         if tiles.ndim != 4 or tiles.shape[1:] != (side, side, 3):
             raise CnnError(f"tiles: expected shape (N, {side}, {side}, 3), got {tiles.shape}")
+        symmetries = self.symmetries
+        if symmetries not in SYMMETRIES:
+            raise CnnError(f"symmetries must be one of {SYMMETRIES}, got {symmetries!r}")
         out = np.empty(len(tiles), dtype=np.float64)
 
         def run(start: int) -> None:
@@ -261,7 +269,12 @@ class Classifier:
                 x = tiles_to_tensor(
                     tiles[start : start + batch], self.metadata.mean_rgb, self.metadata.std_rgb
                 )
-                probs = torch.softmax(self.model(x), dim=1)[:, 1]
+                if symmetries == 1:
+                    probs = torch.softmax(self.model(x), dim=1)[:, 1]
+                else:  # the mean of the views' log-odds, logit 1 minus logit 0
+                    views = _symmetric(x, symmetries)
+                    log_odds = torch.cat([torch.diff(self.model(v), dim=1) for v in views], 1)
+                    probs = torch.sigmoid(log_odds.mean(1))
                 out[start : start + len(x)] = probs.double().numpy()
 
         starts = range(0, len(tiles), batch)
@@ -286,3 +299,13 @@ class Classifier:
             [resize_to_input(img, self.metadata.input_px) for img in images]  # checks each
         )
         return self.predict_tiles(tiles, batch)
+
+
+def _symmetric(x: torch.Tensor, count: int) -> list[torch.Tensor]:
+    """The batch (N, 3, H, W) under the first ``count`` symmetries of the square: quarter
+    turns (the half turn first), then the mirror images of the four; channels-last."""
+    turns = (0, 2, 1, 3)[: min(count, 4)]
+    out = [torch.rot90(x, k, dims=(2, 3)) for k in turns]
+    if count == 8:
+        out += [torch.flip(v, dims=(3,)) for v in out]
+    return [v.contiguous(memory_format=torch.channels_last) for v in out]

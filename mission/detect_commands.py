@@ -20,7 +20,7 @@ from flightstack.camera import DEFAULT_CAMERA, Camera, CameraError, camera_by_na
 from flightstack.geodetic import DEFAULT_HOME, Home
 from flightstack.option_types import seed
 from mission.errors import CnnError, DetectionError
-from mission.weights_catalog import ARCHITECTURE_NAMES, DEFAULT_WEIGHTS, WEIGHTS_DIR
+from mission.weights_catalog import ARCHITECTURE_NAMES, DEFAULT_WEIGHTS, SYMMETRIES, WEIGHTS_DIR
 
 #: Training data defaults of the shipped weights (seeds disjoint from the benchmark's).
 TRAIN_SEED = 1
@@ -61,6 +61,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("images", nargs="+", type=Path, metavar="IMAGE")
     p.add_argument("--weights", type=Path, default=None, help=f"default: {DEFAULT_WEIGHTS}")
     p.add_argument("--threads", type=int, default=2)
+    _add_symmetries(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_classify)
 
@@ -78,12 +79,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         "--link-m", type=float, default=None, help="patch linking distance, m (the detector's)"
     )
     p.add_argument("--threads", type=int, default=2)
+    _add_symmetries(p)
     p.add_argument(
         "--truth", type=Path, default=None, help="ground-truth GeoJSON to draw on the map"
     )
     p.add_argument("--no-map", action="store_true")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_detect)
+
+
+def _add_symmetries(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--symmetries", type=int, choices=SYMMETRIES, default=1,
+        help="classify each tile also turned and mirrored, this many ways in all, and average "
+        "(test-time augmentation: fewer false positives at that many times the cost; default 1)",
+    )  # fmt: skip
 
 
 def _fail(command: str, message: str) -> int:
@@ -190,6 +200,7 @@ def _classify(args: argparse.Namespace) -> int:
         classifier = Classifier.load(args.weights)
     except CnnError as exc:
         return _fail("classify", str(exc))
+    classifier.symmetries = args.symmetries
     failed = 0
     for path in args.images:
         try:
@@ -245,6 +256,7 @@ def _detect(args: argparse.Namespace) -> int:
         except (ValueError, OSError) as exc:
             raise DetectionError(str(exc)) from None
         classifier = Classifier.load(args.weights)
+        classifier.symmetries = args.symmetries
         home = _home_of(records)
         camera = _camera_from_record(records[0]) if records else DEFAULT_CAMERA
         detector = FrameDetector(classifier, camera, home, threshold=args.threshold)

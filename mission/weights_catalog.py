@@ -1,4 +1,5 @@
-"""The shipped weights files and the architectures a weights file may name.
+"""The shipped weights files, the architectures a weights file may name, and the ways a
+classifier may average over a tile's symmetries.
 
 Free of torch, so that the command line can name them without loading it
 (``mission.cnn.ARCHITECTURES`` builds the networks; a test keeps the two in step).
@@ -16,3 +17,6 @@ THESIS_WEIGHTS = WEIGHTS_DIR / "thesis_cnn.pt"
 DEFAULT_WEIGHTS = WEIGHTS_DIR / "locust_fcn.pt"
 #: Names of the networks ``mission.cnn`` builds.
 ARCHITECTURE_NAMES = ("thesis_cnn", "locust_fcn")
+#: How many of the square's symmetries ``Classifier.predict_tiles`` may average over: the
+#: identity; with the half turn; the four quarter turns; and their mirror images too.
+SYMMETRIES = (1, 2, 4, 8)

@@ -67,6 +67,30 @@ def test_batching_does_not_change_results(shipped, held_out):
     assert np.allclose(one, many, atol=1e-5)
 
 
+def test_symmetries_average_the_log_odds_of_the_turned_and_mirrored_tiles(shipped, held_out):
+    tiles = held_out.images[:12]
+
+    def log_odds(images):
+        p = shipped.predict_tiles(np.ascontiguousarray(images))
+        with np.errstate(divide="ignore"):
+            return np.log(p / (1.0 - p))
+
+    turned = [np.rot90(tiles, k, axes=(1, 2)) for k in (0, 2, 1, 3)]
+    views = {1: turned[:1], 2: turned[:2], 4: turned, 8: turned + [v[:, :, ::-1] for v in turned]}
+    expected = {n: np.mean([log_odds(v) for v in vs], axis=0) for n, vs in views.items()}
+    try:
+        for n, want in expected.items():
+            shipped.symmetries = n
+            # Compared as probabilities: a float32 probability saturates at 1 past ~17.
+            assert np.allclose(shipped.predict_tiles(tiles), 1 / (1 + np.exp(-want)), atol=1e-4), n
+        assert not np.allclose(expected[8], expected[1], atol=1e-2)  # the views do differ
+        shipped.symmetries = 3
+        with pytest.raises(CnnError, match="symmetries must be one of"):
+            shipped.predict_tiles(tiles)
+    finally:
+        shipped.symmetries = 1
+
+
 def test_any_image_size_is_resized_as_in_training(shipped, held_out, tmp_path):
     tile = held_out.images[int(np.argmax(held_out.labels))]
     big = cv2.resize(tile, (512, 512), interpolation=cv2.INTER_NEAREST)

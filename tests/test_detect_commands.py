@@ -47,6 +47,16 @@ def test_classify_json_lines(capsys, tile_files):
     assert all(0.0 <= line["locust_prob"] <= 1.0 for line in lines)
 
 
+def test_classify_with_symmetries(capsys, tile_files):
+    code, out, err = run(capsys, "classify", str(tile_files[0]), "--symmetries", "8", "--json")
+    assert code == 0, err
+    assert 0.0 <= json.loads(out)["locust_prob"] <= 1.0
+    with pytest.raises(SystemExit) as exc:
+        run(capsys, "classify", str(tile_files[0]), "--symmetries", "3")
+    assert exc.value.code == 2
+    assert "--symmetries: invalid choice: 3" in capsys.readouterr().err
+
+
 def test_classify_bad_files_are_reported_not_fatal(capsys, tile_files, tmp_path):
     bad = tmp_path / "not_an_image.jpg"
     bad.write_text("hello")
@@ -163,6 +173,11 @@ def test_detect_json_summary_and_products(capsys, tmp_path):
     # The swarm, seen by both frames, is one area at its true place.
     swarm = [a for a in areas if np.hypot(*(np.array(a["centroid_ne_m"]) - (20.0, 20.0))) < 1.5]
     assert len(swarm) == 1 and swarm[0]["frames"] == [0, 1]
+    # Averaged over the tiles' four turns the swarm is still there, and as many tiles scored.
+    code, out, err = run(capsys, "detect", str(frames), "--symmetries", "4",
+                         "--out", str(tmp_path / "turned"), "--no-map", "--json")  # fmt: skip
+    turned = json.loads(out.strip().splitlines()[-1])
+    assert code == 1 and turned["patches"] >= 1 and turned["tiles"] == summary["tiles"]
 
 
 def test_detect_bad_directory(capsys, tmp_path):

@@ -22,10 +22,12 @@ Everything is rendered by the SITL world from seeds disjoint from the training d
    detected patches that touch no true patch (of any kind).
 
     python tools/bench_detect.py [--tiles N] [--worlds N] [--side-m M] [--weights PT]
-                                 [--camera NAME]
+                                 [--camera NAME] [--symmetries 1|2|4|8]
 
 ``--camera`` renders the held-out tiles and the survey frames through another preset of
-``flightstack.camera.CAMERAS`` (default the SITL's); ``--worlds 0`` scores the tiles only.
+``flightstack.camera.CAMERAS`` (default the SITL's); ``--worlds 0`` scores the tiles only;
+``--symmetries`` averages every score (tiles, throughput and surveys) over that many of a
+tile's turns and mirror images (``mission detect --symmetries``).
 
 The last line is one JSON object.
 """
@@ -57,6 +59,7 @@ from mission.detection import (
 )
 from mission.detections_io import DetectionLog, write_products
 from mission.training import jpeg_round_trip
+from mission.weights_catalog import SYMMETRIES
 from sitl.world import CaptureRecord, World, generate_world, read_captures, render_frame
 from sitl.world.capture import JPEG_QUALITY, camera_dict, write_capture
 from sitl.world.tiles import render_tiles
@@ -307,9 +310,15 @@ def main(argv: list[str] | None = None) -> None:
         default=DEFAULT_CAMERA,
         help=f"tiles' and frames' camera (default {DEFAULT_CAMERA.name!r})",
     )
+    parser.add_argument(
+        "--symmetries", type=int, choices=SYMMETRIES, default=1,
+        help="average each tile's scores over this many of its turns and mirror images",
+    )  # fmt: skip
     args = parser.parse_args(argv)
     classifier = Classifier.load(args.weights)
-    print(f"weights: {classifier.source} ({classifier.metadata.architecture})")
+    classifier.symmetries = args.symmetries
+    print(f"weights: {classifier.source} ({classifier.metadata.architecture}), "
+          f"{args.symmetries} symmetries")  # fmt: skip
 
     camera: Camera = args.camera
     tiles = bench_tiles(classifier, args.tiles, camera)
@@ -415,6 +424,7 @@ def main(argv: list[str] | None = None) -> None:
         )
     summary = {
         "architecture": classifier.metadata.architecture,
+        "symmetries": classifier.symmetries,
         "tile_accuracy": round(tiles["tile_accuracy"], 4),
         "tile_accuracy_gregarious": round(tiles["tile_accuracy_gregarious"], 4),
         "threshold": tiles["threshold"],
