@@ -12,6 +12,7 @@ from sitl.world import (
     MIN_VISIBLE_LENGTH_PX,
     PatchSpec,
     RenderError,
+    WorldError,
     frame_geometry,
     generate_world,
     render_frame,
@@ -136,6 +137,24 @@ def test_tile_seeds_are_disjoint_and_reproducible(tiles):
     assert np.array_equal(again.labels, tiles.labels)
     other = render_tiles(22, 32, tile_px=64)
     assert not set(other.world_seed) & set(tiles.world_seed)
+
+
+def test_tiles_aimed_at_solitarious_patches(tiles):
+    aimed = render_tiles(21, 48, tile_px=64, aim_phase="solitary")
+    pos = aimed.labels == 1
+    assert pos.any() and (~pos).any()
+    assert set(aimed.phase[pos]) == {"solitary"} and set(aimed.phase[~pos]) == {""}
+    assert (aimed.insects[~pos] == 0).all() and "desert" in set(aimed.negative_kind[~pos])
+    assert aimed.meta["aim_phase"] == "solitary" and "aim_phase" not in tiles.meta
+    # Their own stream of worlds: no world shared with the same seed's ordinary set.
+    assert not set(aimed.world_seed) & set(tiles.world_seed)
+    again = render_tiles(21, 48, tile_px=64, aim_phase="solitary")
+    assert np.array_equal(again.images, aimed.images)
+    only = render_tiles(23, 16, tile_px=64, positive_fraction=1.0, aim_phase="solitary")
+    assert (only.labels == 1).all() and set(only.phase) == {"solitary"}
+    for bad in ("solitarious", "", "SOLITARY"):
+        with pytest.raises(WorldError, match="aim_phase"):
+            render_tiles(21, 4, tile_px=64, aim_phase=bad)
 
 
 def test_tile_sets_save_and_load(tiles, tmp_path):

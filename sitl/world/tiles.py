@@ -22,8 +22,11 @@ the network where the locusts of a tile are, not only that they are there.
 Tiles come from worlds seeded by ``SeedSequence([TILE_DOMAIN, seed, world_index])``, so tile
 sets made with different ``seed`` values share no world, no pose and no insect: train on
 one seed and validate on another. Positives are aimed at a random patch (every kind of
-patch, dense bands and sparse solitarious adults alike); ``hard_negative_fraction`` of the
-negatives are aimed at a rock, shrub twig, dung pellet, twig or dark pebble.
+patch, dense bands and sparse solitarious adults alike), or with ``aim_phase`` only at the
+patches of that phase ("solitary": more examples of the solitarious groups, the tiles a
+network misses most); ``hard_negative_fraction`` of the negatives are aimed at a rock, shrub
+twig, dung pellet, twig or dark pebble. Aimed sets draw their worlds from a seed stream of
+their own (``AIM_DOMAINS``), so they share no world with a set of any seed made without.
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ import shapely
 from flightstack.camera import DEFAULT_CAMERA, R_NADIR_CAM_TO_FRD, Camera
 from flightstack.frames import quat_from_euler, quat_to_dcm
 from sitl.world.errors import RenderError, WorldError
+from sitl.world.locusts import PHASES
 from sitl.world.render import frame_geometry, insect_capsules, render_frame
 from sitl.world.terrain import OBJECT_KINDS
 from sitl.world.world import World, generate_world
@@ -63,6 +67,9 @@ INSECT_MAP_CELL_PX = 4
 #: Insect-map values: no insect near, an insect's centre (one that shows), or neither
 #: (a cell an insect's body, shadow or blur touches, or next to a centre: not scored).
 MAP_EMPTY, MAP_INSECT, MAP_IGNORE = 0, 1, -1
+#: Tag appended to the worlds' seed sequences of a set whose positives are aimed at one
+#: phase's patches (``render_tiles``' ``aim_phase``): its own stream of worlds.
+AIM_DOMAINS = {"solitary": 0x5017, "gregarious": 0x6E6E}
 
 _HARD_KINDS = tuple(OBJECT_KINDS.index(k) for k in ("pellet", "twig", "rock", "shrub", "pebble"))
 
@@ -117,14 +124,19 @@ def render_tiles(
     hard_negative_fraction: float = 0.5,
     tiles_per_world: int = 48,
     progress: bool = False,
+    aim_phase: str | None = None,
 ) -> TileSet:
-    """``count`` labelled tiles, about ``positive_fraction`` of them positive."""
+    """``count`` labelled tiles, about ``positive_fraction`` of them positive; with
+    ``aim_phase`` ("solitary" or "gregarious") the positives are aimed only at patches of
+    that phase (the label rule and the negatives as without), from worlds of their own."""
     if count < 0:
         raise WorldError(f"tile count must be >= 0, got {count}")
     if not 8 <= tile_px <= min(camera.image_width_px, camera.image_height_px):
         raise WorldError(f"tile_px must be between 8 and the image size, got {tile_px}")
     if not 0.0 <= positive_fraction <= 1.0:
         raise WorldError(f"positive_fraction must be in [0, 1], got {positive_fraction}")
+    if aim_phase is not None and aim_phase not in PHASES:
+        raise WorldError(f"aim_phase must be None or one of {PHASES}, got {aim_phase!r}")
     lo, hi = altitude_range_m
     if not 0.5 < lo <= hi:
         raise WorldError(
@@ -142,13 +154,15 @@ def render_tiles(
     world_index = 0
     side = TILE_WORLD_SIDE_M
     area = np.array([[0.0, 0.0], [0.0, side], [side, side], [side, 0.0]])
+    tag = [] if aim_phase is None else [AIM_DOMAINS[aim_phase]]
     while len(rows) < count:
-        ss = np.random.SeedSequence([TILE_DOMAIN, int(seed) & 0xFFFFFFFF, world_index])
+        ss = np.random.SeedSequence([TILE_DOMAIN, int(seed) & 0xFFFFFFFF, world_index, *tag])
         world_seed = int(ss.generate_state(1, np.uint32)[0])
         rng = np.random.default_rng(ss)
         world = generate_world(world_seed, area, patch_count=int(rng.integers(5, 9)))
         world_index += 1
-        if not world.patches:
+        targets = [p for p in world.patches if aim_phase in (None, p.phase)]
+        if not targets:
             continue
         shapes = [shapely.Polygon(p.polygon_ne_m).buffer(1.0) for p in world.patches]
         patches_union = shapely.union_all(shapes)
@@ -158,7 +172,8 @@ def render_tiles(
         while made < tiles_per_world and len(rows) < count and attempts < 4 * tiles_per_world:
             attempts += 1
             tile = _one_tile(rng, world, camera, tile_px, positive, altitude_range_m,
-                             max_tilt_rad, hard_negative_fraction, patches_union)  # fmt: skip
+                             max_tilt_rad, hard_negative_fraction, patches_union,
+                             targets)  # fmt: skip
             if tile is None:
                 continue
             img, insect_map, row = tile
@@ -190,14 +205,19 @@ def render_tiles(
         negative_kind=np.array(cols[11], dtype="<U8"),
         centre_ne_m=np.array(cols[12], dtype=float).reshape(-1, 2),
         insect_map=maps,
-        meta={"seed": int(seed), "tile_px": tile_px, "camera": camera.name},
+        meta={
+            "seed": int(seed),
+            "tile_px": tile_px,
+            "camera": camera.name,
+            **({} if aim_phase is None else {"aim_phase": aim_phase}),
+        },
     )
 
 
 def _one_tile(
     rng: np.random.Generator, world: World, camera: Camera, tile_px: int, positive: bool,
     altitude_range_m: tuple[float, float], max_tilt_rad: float, hard_fraction: float,
-    patches_union: shapely.Geometry,
+    patches_union: shapely.Geometry, targets: list,
 ) -> tuple[np.ndarray, np.ndarray, tuple] | None:  # fmt: skip
     altitude = float(rng.uniform(*altitude_range_m))
     yaw = float(rng.uniform(-math.pi, math.pi))
@@ -214,7 +234,7 @@ def _one_tile(
     negative_kind = ""
     patch_id = -1
     if positive:
-        patch = world.patches[int(rng.integers(0, len(world.patches)))]
+        patch = targets[int(rng.integers(0, len(targets)))]
         members = np.nonzero(world.insects.patch_id == patch.patch_id)[0]
         if len(members) == 0:
             return None
