@@ -39,6 +39,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--epochs", type=int, help="16 thesis_cnn, 6 locust_fcn")
     p.add_argument("--solitary-repeat", type=int, help="draws per epoch of a solitarious "
                    "positive tile (default 1)")  # fmt: skip
+    p.add_argument("--solitary-count", type=int, default=0, help="more training tiles "
+                   "(training split only) whose positives are aimed at solitarious patches, "
+                   "from worlds of their own (render_tiles aim_phase; default 0)")  # fmt: skip
+    p.add_argument("--solitary-positive-fraction", type=float, default=1.0,
+                   help="share of positives among those tiles (default 1)")  # fmt: skip
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
     p.add_argument("--torch-seed", type=seed, default=0)
@@ -119,6 +124,11 @@ def _train(args: argparse.Namespace) -> int:
                              threads=args.threads, solitary_repeat=repeat)  # fmt: skip
         if args.count < 10:
             raise CnnError(f"--count must be at least 10, got {args.count}")
+        if args.solitary_count < 0:
+            raise CnnError(f"--solitary-count must be >= 0, got {args.solitary_count}")
+        if not 0.0 <= args.solitary_positive_fraction <= 1.0:
+            raise CnnError("--solitary-positive-fraction must be in [0, 1], got "
+                           f"{args.solitary_positive_fraction}")  # fmt: skip
         camera = DEFAULT_CAMERA if args.camera is None else camera_by_name(args.camera)
         weights = args.out / f"{name}.pt"
         if weights.exists() and not args.overwrite:
@@ -137,11 +147,20 @@ def _train(args: argparse.Namespace) -> int:
         print(f"rendering {args.count} tiles (seed {args.seed}, camera {camera.name}) ...",
               file=sys.stderr)  # fmt: skip
         tiles = render_tiles(args.seed, args.count, progress=not args.no_progress, camera=camera)
+        extra = None
+        if args.solitary_count:
+            print(f"rendering {args.solitary_count} more training tiles aimed at solitarious "
+                  "patches ...", file=sys.stderr)  # fmt: skip
+            more = render_tiles(args.seed, args.solitary_count, camera=camera,
+                                positive_fraction=args.solitary_positive_fraction,
+                                aim_phase="solitary",
+                                progress=not args.no_progress)  # fmt: skip
+            extra = (more.images, more.labels, more.insect_map)
         render_s = time.perf_counter() - started
         solitary = (tiles.labels == 1) & (tiles.phase == "solitary")
         repeats = np.where(solitary, repeat, 1) if repeat > 1 else None
         result = train(tiles.images, tiles.labels, config, progress=not args.no_progress,
-                       insect_maps=tiles.insect_map, repeats=repeats,
+                       insect_maps=tiles.insect_map, repeats=repeats, extra=extra,
                        on_epoch=lambda r: print(
                            f"epoch {r.epoch}: train loss {r.train_loss:.4f}, val loss "
                            f"{r.val_loss:.4f}, val accuracy {100 * r.val_accuracy:.2f} %",
@@ -153,6 +172,13 @@ def _train(args: argparse.Namespace) -> int:
                 "positive_fraction": float(np.mean(tiles.labels))}  # fmt: skip
         if camera != DEFAULT_CAMERA:  # the shipped weights' metadata stay as they were
             data["camera"] = camera.name
+        if extra is not None:  # likewise recorded only when given
+            data["solitary_tiles"] = {
+                "generator": "sitl.world.render_tiles", "seed": args.seed,
+                "aim_phase": "solitary", "count": args.solitary_count,
+                "positive_fraction_asked": args.solitary_positive_fraction,
+                "positive_fraction": float(np.mean(extra[1])),
+                "split": "training only"}  # fmt: skip
         meta = save_result(result, weights, config, data, tiles.images[val_idx])
         plots = args.plots or args.out
         plots.mkdir(parents=True, exist_ok=True)
@@ -165,7 +191,7 @@ def _train(args: argparse.Namespace) -> int:
         "weights": str(weights),
         "architecture": meta.architecture,
         "storage_dtype": meta.storage_dtype,
-        "train_tiles": int(len(tiles.images) - len(val_idx)),
+        "train_tiles": int(len(tiles.images) - len(val_idx) + args.solitary_count),
         "val_tiles": int(len(val_idx)),
         "val_accuracy": metrics["accuracy"],
         "val_fp_rate": metrics["fp_rate"],

@@ -289,24 +289,44 @@ def train(
     on_epoch: Callable[[EpochRecord], None] | None = None,
     insect_maps: np.ndarray | None = None,
     repeats: np.ndarray | None = None,
+    extra: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None = None,
 ) -> TrainResult:
     """Train a fresh network on uint8 tiles (N, 128, 128, 3) and labels (N,) in {0, 1};
     ``insect_maps`` (the tile set's) add the per-cell loss to networks with a score map;
     ``repeats`` (N,) ints >= 1: how many times each tile is drawn per epoch (a training
-    tile's sampling weight; validation tiles count once)."""
+    tile's sampling weight; validation tiles count once); ``extra`` (images, labels,
+    insect maps or None): more tiles for the training split only (drawn once an epoch;
+    the validation split and so the threshold come from ``images`` alone)."""
     check_dataset(images, labels)
     labels = np.asarray(labels, dtype=np.int64)
     if insect_maps is not None:
         check_insect_maps(insect_maps, len(images))
     train_idx, val_idx = split_indices(len(images), config.validation_fraction, config.split_seed)
     x_train, y_train = images[train_idx], labels[train_idx]
+    m_train = insect_maps[train_idx] if insect_maps is not None else None
+    n_extra = 0
+    if extra is not None:
+        x_extra, y_extra, m_extra = extra
+        if not isinstance(x_extra, np.ndarray) or x_extra.shape[1:] != images.shape[1:]:
+            raise CnnError("extra training images: expected the shape of the others' tiles")
+        y_extra = np.asarray(y_extra, dtype=np.int64)
+        if y_extra.shape != (len(x_extra),) or not np.isin(y_extra, (0, 1)).all():
+            raise CnnError("extra training labels: expected one label in {0, 1} per image")
+        if (m_extra is None) != (m_train is None):
+            raise CnnError("extra training tiles: insect maps for both sets or for neither")
+        if m_extra is not None:
+            check_insect_maps(m_extra, len(x_extra))
+            m_train = np.concatenate([m_train, m_extra])  # type: ignore[list-item]
+        x_train = np.concatenate([x_train, x_extra.astype(np.uint8, copy=False)])
+        y_train = np.concatenate([y_train, y_extra])
+        n_extra = len(x_extra)
     draws = None
     if repeats is not None:
         repeats = np.asarray(repeats)
         if repeats.shape != (len(images),) or (repeats < 1).any():
             raise CnnError("repeats: expected one integer >= 1 per image")
-        draws = np.repeat(np.arange(len(x_train)), repeats[train_idx].astype(np.int64))
-    m_train = insect_maps[train_idx] if insect_maps is not None else None
+        per_tile = np.concatenate([repeats[train_idx], np.ones(n_extra, dtype=np.int64)])
+        draws = np.repeat(np.arange(len(x_train)), per_tile.astype(np.int64))
     rng = np.random.default_rng([config.torch_seed, config.split_seed, 0x1BE6])
     x_val, y_val = images[val_idx], labels[val_idx]
     mean = tuple(float(v) for v in x_train.reshape(-1, 3).mean(0) / 255.0)

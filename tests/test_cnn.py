@@ -260,3 +260,22 @@ def test_repeats_draw_tiles_more_often_and_ones_change_nothing():
         train(images, labels, config, progress=False, repeats=np.zeros(24, dtype=np.int64))
     with pytest.raises(CnnError, match="solitary_repeat"):
         TrainConfig(solitary_repeat=0)
+
+
+def test_extra_tiles_join_the_training_split_only():
+    images, labels = toy_tiles(24)
+    more_images, more_labels = toy_tiles(8)
+    config = TrainConfig(epochs=1, batch_size=8, augment=False)
+    plain = train(images, labels, config, progress=False)
+    extra = train(images, labels, config, progress=False, extra=(more_images, more_labels, None))
+    assert np.array_equal(extra.val_labels, plain.val_labels)  # the same validation tiles
+    assert extra.confusion.sum() == plain.confusion.sum() == 5
+    assert not torch.equal(extra.model.fc2.weight, plain.model.fc2.weight)
+    both = train(images, labels, config, progress=False, repeats=np.where(labels == 1, 2, 1),
+                 extra=(more_images, more_labels, None))  # fmt: skip
+    assert not torch.equal(both.model.fc2.weight, extra.model.fc2.weight)
+    maps = np.zeros((8, 32, 32), dtype=np.int8)
+    with pytest.raises(CnnError, match="insect maps"):
+        train(images, labels, config, progress=False, extra=(more_images, more_labels, maps))
+    with pytest.raises(CnnError, match="extra training labels"):
+        train(images, labels, config, progress=False, extra=(more_images, more_labels[:3], None))

@@ -94,6 +94,44 @@ def test_train_builds_the_architecture_asked_for(capsys, tmp_path):
     assert (tmp_path / "locust_fcn.pt").stat().st_size < 200_000  # 14 k parameters
 
 
+def test_train_adds_solitarious_tiles_to_the_training_split_only(capsys, tmp_path, monkeypatch):
+    import sitl.world
+
+    calls = []
+    real = sitl.world.render_tiles
+
+    def spy(*args, **kwargs):
+        calls.append((args, kwargs))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(sitl.world, "render_tiles", spy)
+    code, out, err = run(capsys, "train", "--count", "16", "--epochs", "1", "--seed", "81",
+                         "--architecture", "locust_fcn", "--solitary-count", "10",
+                         "--out", str(tmp_path), "--no-progress", "--json")  # fmt: skip
+    assert code == 0, err
+    assert [c[1].get("aim_phase") for c in calls] == [None, "solitary"]
+    assert calls[1][0][:2] == (81, 10) and calls[1][1]["positive_fraction"] == 1.0
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert (summary["train_tiles"], summary["val_tiles"]) == (13 + 10, 3)
+    meta = json.loads((tmp_path / "locust_fcn.json").read_text())
+    extra = meta["training"]["data"]["solitary_tiles"]
+    assert extra["count"] == 10 and extra["aim_phase"] == "solitary"
+    assert extra["positive_fraction"] == 1.0 and extra["split"] == "training only"
+    assert meta["validation"]["count"] == 3
+    # Without the option the metadata are as the shipped weights' (no solitary_tiles).
+    code, _, err = run(capsys, "train", "--count", "12", "--epochs", "1", "--seed", "81",
+                       "--out", str(tmp_path), "--no-progress")  # fmt: skip
+    assert code == 0, err
+    assert (
+        "solitary_tiles"
+        not in json.loads((tmp_path / "thesis_cnn.json").read_text())["training"]["data"]
+    )
+    for bad in (["--solitary-count", "-1"], ["--solitary-positive-fraction", "1.5"]):
+        code, _, err = run(capsys, "train", "--count", "12", *bad,
+                           "--out", str(tmp_path / "other"), "--no-progress")  # fmt: skip
+        assert code == 1 and bad[0] in err and "rendering" not in err
+
+
 def test_train_renders_through_the_camera_asked_for_and_records_it(capsys, tmp_path, monkeypatch):
     import sitl.world
 
