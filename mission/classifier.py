@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from mission.cnn import ARCHITECTURES, INPUT_PX, build_model
+from mission.cnn import ARCHITECTURES, INPUT_PX, build_model, square_symmetry
 from mission.errors import CnnError, ImageError, WeightsError
 from mission.weights_catalog import DEFAULT_WEIGHTS, SYMMETRIES
 
@@ -34,6 +34,9 @@ from mission.weights_catalog import DEFAULT_WEIGHTS, SYMMETRIES
 DEFAULT_BATCH = 32
 #: Smallest side (px) of an image ``classify`` accepts.
 MIN_IMAGE_PX = 8
+#: The order ``predict_tiles`` takes the square's symmetries in (``square_symmetry``'s ops):
+#: the identity, the half turn, the other two quarter turns, then the four mirrored.
+SYMMETRY_ORDER = (0, 2, 1, 3, 4, 6, 5, 7)
 
 
 @dataclass(frozen=True)
@@ -272,7 +275,10 @@ class Classifier:
                 if symmetries == 1:
                     probs = torch.softmax(self.model(x), dim=1)[:, 1]
                 else:  # the mean of the views' log-odds, logit 1 minus logit 0
-                    views = _symmetric(x, symmetries)
+                    views = [
+                        square_symmetry(x, op).contiguous(memory_format=torch.channels_last)
+                        for op in SYMMETRY_ORDER[:symmetries]
+                    ]
                     log_odds = torch.cat([torch.diff(self.model(v), dim=1) for v in views], 1)
                     probs = torch.sigmoid(log_odds.mean(1))
                 out[start : start + len(x)] = probs.double().numpy()
@@ -299,13 +305,3 @@ class Classifier:
             [resize_to_input(img, self.metadata.input_px) for img in images]  # checks each
         )
         return self.predict_tiles(tiles, batch)
-
-
-def _symmetric(x: torch.Tensor, count: int) -> list[torch.Tensor]:
-    """The batch (N, 3, H, W) under the first ``count`` symmetries of the square: quarter
-    turns (the half turn first), then the mirror images of the four; channels-last."""
-    turns = (0, 2, 1, 3)[: min(count, 4)]
-    out = [torch.rot90(x, k, dims=(2, 3)) for k in turns]
-    if count == 8:
-        out += [torch.flip(v, dims=(3,)) for v in out]
-    return [v.contiguous(memory_format=torch.channels_last) for v in out]

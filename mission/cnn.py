@@ -46,6 +46,13 @@ def max_pool2(x: torch.Tensor) -> torch.Tensor:
     return torch.maximum(rows[:, :, :, 0], rows[:, :, :, 1]).permute(0, 3, 1, 2)
 
 
+def square_symmetry(x: torch.Tensor, op: int) -> torch.Tensor:
+    """A batch (N, C, H, W) under symmetry ``op`` (0–7) of the square: ``op % 4`` quarter
+    turns, then a mirror if ``op >= 4`` (training's augmentation, test-time averaging)."""
+    y = torch.rot90(x, op % 4, dims=(2, 3))
+    return torch.flip(y, dims=(3,)) if op >= 4 else y
+
+
 def chunked(features: Callable[[torch.Tensor], torch.Tensor], x: torch.Tensor) -> torch.Tensor:
     """``features(x)``, by ``FEATURE_CHUNK`` tiles when no gradient is recorded."""
     if torch.is_grad_enabled() or len(x) <= FEATURE_CHUNK:

@@ -32,7 +32,7 @@ from torch import nn
 from tqdm import tqdm
 
 from mission.classifier import Classifier, WeightsMetadata, save_weights, tiles_to_tensor
-from mission.cnn import INPUT_PX, build_model
+from mission.cnn import INPUT_PX, build_model, square_symmetry
 from mission.errors import CnnError
 
 #: Quality of the survey camera's JPEGs, which keep full chroma (4:4:4): as
@@ -232,8 +232,7 @@ def apply_dihedral(x: torch.Tensor, ops: torch.Tensor) -> torch.Tensor:
     for op in range(8):
         mask = ops == op
         if bool(mask.any()):
-            y = torch.rot90(x[mask], op % 4, dims=(2, 3))
-            out[mask] = torch.flip(y, dims=(3,)) if op >= 4 else y
+            out[mask] = square_symmetry(x[mask], op)
     return out
 
 

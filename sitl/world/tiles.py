@@ -41,7 +41,7 @@ import shapely
 from flightstack.camera import DEFAULT_CAMERA, R_NADIR_CAM_TO_FRD, Camera
 from flightstack.frames import quat_from_euler, quat_to_dcm
 from sitl.world.errors import RenderError, WorldError
-from sitl.world.locusts import PHASES
+from sitl.world.locusts import PHASES, LocustPatch
 from sitl.world.render import frame_geometry, insect_capsules, render_frame
 from sitl.world.terrain import OBJECT_KINDS
 from sitl.world.world import World, generate_world
@@ -217,7 +217,7 @@ def render_tiles(
 def _one_tile(
     rng: np.random.Generator, world: World, camera: Camera, tile_px: int, positive: bool,
     altitude_range_m: tuple[float, float], max_tilt_rad: float, hard_fraction: float,
-    patches_union: shapely.Geometry, targets: list,
+    patches_union: shapely.Geometry, targets: list[LocustPatch],
 ) -> tuple[np.ndarray, np.ndarray, tuple] | None:  # fmt: skip
     altitude = float(rng.uniform(*altitude_range_m))
     yaw = float(rng.uniform(-math.pi, math.pi))
