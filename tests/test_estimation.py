@@ -479,6 +479,37 @@ def test_ekf_heading_from_magnetometer(mag_mode):
     assert np.degrees(np.linalg.norm(err_body)) < 1.0, err_body
 
 
+def test_covariance_prediction_is_the_dense_transition_product():
+    """``_propagate`` multiplies by F's blocks only: the same P' = F P Fᵀ + Q dt as the dense
+    transition matrix of Solà 7.2.3 (eq. 269–270)."""
+    from flightstack.estimation import ekf as ekf_module
+    from flightstack.frames import quat_to_dcm
+
+    rng = np.random.default_rng(7)
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    w, a = rng.normal(size=3), rng.normal(size=3)
+    a_mat = rng.normal(size=(16, 16))
+    P = a_mat @ a_mat.T
+    q_rate, dt = rng.uniform(0, 1e-3, 16), 0.004
+
+    def skew(v: np.ndarray) -> np.ndarray:
+        return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+
+    r = quat_to_dcm(q)
+    F = np.eye(16)
+    F[0:3, 3:6] = dt * np.eye(3)
+    F[3:6, 6:9] = -r @ skew(a) * dt
+    F[3:6, 12:15] = -r * dt
+    F[6:9, 6:9] = np.eye(3) - skew(w) * dt
+    F[6:9, 9:12] = -dt * np.eye(3)
+    want = F @ P @ F.T + np.diag(q_rate * dt)
+    got = P.copy()
+    ekf_module._propagate(rng.normal(size=3), rng.normal(size=3), q, got, np.empty((16, 16)),
+                          w, a, dt, q_rate)  # fmt: skip
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
 def test_compiled_imu_prediction_matches_the_step_by_step_reference():
     from flightstack.estimation import ekf as ekf_module
 

@@ -63,7 +63,7 @@ ERROR_STATE_NAMES = (
 )  # fmt: skip
 
 _GRAVITY_NED = np.array([0.0, 0.0, STANDARD_GRAVITY_MPS2])
-_MAX_PREDICT_STEP_S = 0.02  # longer IMU gaps are integrated in steps, so F stays first-order
+_MAX_PREDICT_STEP_S = 0.02  # longer IMU gaps are integrated in steps (first-order F)
 _FIX_TYPE_3D = 3
 _BARO_H = np.zeros(N_ERR)  # the baro measures offset minus down: h = e_BB - e_pd
 _BARO_H[2], _BARO_H[BB] = -1.0, 1.0
@@ -74,8 +74,8 @@ _BARO_H[2], _BARO_H[BB] = -1.0, 1.0
 _AT_POS, _AT_VEL, _AT_Q, _AT_BG, _AT_BA = 0, 3, 6, 10, 13
 _AT_GYRO_SUM, _AT_RATE, _AT_TAUS, _AT_OFFSETS, _AT_Q_RATE = 16, 19, 22, 25, 34
 _AT_P = _AT_Q_RATE + N_ERR
-_AT_F = _AT_P + N_ERR * N_ERR
-_FILTER_SIZE = _AT_F + N_ERR * N_ERR
+_AT_WORK = _AT_P + N_ERR * N_ERR
+_FILTER_SIZE = _AT_WORK + N_ERR * N_ERR
 
 
 @njit(cache=True, inline="always")
@@ -83,7 +83,7 @@ def _views(f):  # type: ignore[no-untyped-def]
     """The filter buffer's arrays, as views: position, velocity, attitude, gyro bias,
     accelerometer bias, the gyro summed since the last output, the body-rate output, the
     output time constants (pos, vel, att), the output offsets (3, 3; rows pos, vel, att),
-    the process noise per second (16), the covariance P and the transition F (16, 16).
+    the process noise per second (16), the covariance P and the prediction's scratch (16, 16).
     Inlined into the kernels, so that the views a kernel leaves unused cost it little."""
     n = N_ERR
     return (
@@ -91,7 +91,7 @@ def _views(f):  # type: ignore[no-untyped-def]
         f[_AT_BG:_AT_BG + 3], f[_AT_BA:_AT_BA + 3], f[_AT_GYRO_SUM:_AT_GYRO_SUM + 3],
         f[_AT_RATE:_AT_RATE + 3], f[_AT_TAUS:_AT_TAUS + 3],
         f[_AT_OFFSETS:_AT_OFFSETS + 9].reshape((3, 3)), f[_AT_Q_RATE:_AT_Q_RATE + n],
-        f[_AT_P:_AT_P + n * n].reshape((n, n)), f[_AT_F:_AT_F + n * n].reshape((n, n)),
+        f[_AT_P:_AT_P + n * n].reshape((n, n)), f[_AT_WORK:_AT_WORK + n * n].reshape((n, n)),
     )  # fmt: skip
 
 
@@ -115,32 +115,79 @@ def _quat_exp(rotvec: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def _propagate(pos, vel, q, P, F, w, a, dt, q_rate):  # type: ignore[no-untyped-def]
+def _propagate(pos, vel, q, P, work, w, a, dt, q_rate):  # type: ignore[no-untyped-def]
     """Strapdown mean (Solà 5.4.1) and error-state covariance (Solà 7.2.3, 269–270), in
-    place on ``pos``, ``vel``, ``P``; returns the new attitude. ``F`` is identity off the
-    blocks written here; ``q_rate`` holds the process noise per second on the diagonal."""
+    place on ``pos``, ``vel``, ``P``; returns the new attitude. ``work`` (16, 16) is scratch;
+    ``q_rate`` holds the process noise per second on the diagonal.
+
+    F P Fᵀ by F's blocks: F is the identity but for dt I (pos←vel), -R[a]x dt (vel←att),
+    -R dt (vel←accel bias), I - [w]x dt (att←att) and -dt I (att←gyro bias), so the
+    product takes a sixth of a dense one's multiply-adds (and no BLAS call)."""
     r = quat_to_dcm(q)
-    acc = r @ a
-    acc[2] += STANDARD_GRAVITY_MPS2
-    for k in range(3):
-        pos[k] += (vel[k] + 0.5 * dt * acc[k]) * dt
-        vel[k] += acc[k] * dt
+    sa = _skew(a)
+    va = np.empty((3, 3))  # vel←att: -R [a]x dt
+    vb = np.empty((3, 3))  # vel←accel bias: -R dt
+    aa = _skew(w)  # att←att: I - [w]x dt
+    for i in range(3):
+        acc = r[i, 0] * a[0] + r[i, 1] * a[1] + r[i, 2] * a[2]  # (R a)_i, in the world
+        if i == 2:
+            acc += STANDARD_GRAVITY_MPS2
+        pos[i] += (vel[i] + 0.5 * dt * acc) * dt
+        vel[i] += acc * dt
+        for j in range(3):
+            va[i, j] = -dt * (r[i, 0] * sa[0, j] + r[i, 1] * sa[1, j] + r[i, 2] * sa[2, j])
+            vb[i, j] = -dt * r[i, j]
+            aa[i, j] = (1.0 if i == j else 0.0) - aa[i, j] * dt
     q_new = quat_multiply(q, _quat_exp(w * dt))
     q_new /= math.sqrt(q_new[0] ** 2 + q_new[1] ** 2 + q_new[2] ** 2 + q_new[3] ** 2)
 
-    F[0, 3] = F[1, 4] = F[2, 5] = dt
-    r_skew_a = r @ _skew(a)
-    skew_w = _skew(w)
-    for i in range(3):  # the blocks -(R [a]x) dt, -R dt and I - [w]x dt, element by element
+    n = P.shape[0]
+    fp = work  # F P, row block by row block
+    for c in range(n):
+        p6, p7, p8 = P[6, c], P[7, c], P[8, c]
+        p12, p13, p14 = P[12, c], P[13, c], P[14, c]
+        for i in range(3):
+            fp[i, c] = P[i, c] + dt * P[3 + i, c]
+            fp[3 + i, c] = (P[3 + i, c] + va[i, 0] * p6 + va[i, 1] * p7 + va[i, 2] * p8
+                            + vb[i, 0] * p12 + vb[i, 1] * p13 + vb[i, 2] * p14)  # fmt: skip
+            fp[6 + i, c] = aa[i, 0] * p6 + aa[i, 1] * p7 + aa[i, 2] * p8 - dt * P[9 + i, c]
+        for i in range(9, n):
+            fp[i, c] = P[i, c]
+    for row in range(n):  # (F P) Fᵀ, column block by column block
+        f6, f7, f8 = fp[row, 6], fp[row, 7], fp[row, 8]
+        f12, f13, f14 = fp[row, 12], fp[row, 13], fp[row, 14]
         for j in range(3):
-            F[3 + i, 6 + j] = -r_skew_a[i, j] * dt
-            F[3 + i, 12 + j] = -r[i, j] * dt
-            F[6 + i, 6 + j] = (1.0 if i == j else 0.0) - skew_w[i, j] * dt
-    F[6, 9] = F[7, 10] = F[8, 11] = -dt
-    P[:, :] = F @ P @ F.T
-    for k in range(P.shape[0]):
-        P[k, k] += q_rate[k] * dt
+            P[row, j] = fp[row, j] + dt * fp[row, 3 + j]
+            P[row, 3 + j] = (fp[row, 3 + j] + f6 * va[j, 0] + f7 * va[j, 1] + f8 * va[j, 2]
+                             + f12 * vb[j, 0] + f13 * vb[j, 1] + f14 * vb[j, 2])  # fmt: skip
+            P[row, 6 + j] = f6 * aa[j, 0] + f7 * aa[j, 1] + f8 * aa[j, 2] - dt * fp[row, 9 + j]
+        for j in range(9, n):
+            P[row, j] = fp[row, j]
+        P[row, row] += q_rate[row] * dt
     return q_new
+
+
+@njit(cache=True, inline="always")
+def _reset_attitude_error(P, dx):  # type: ignore[no-untyped-def]
+    """G P Gᵀ with the reset Jacobian of the local attitude error G = I - [½ δθ]x on the
+    attitude block (Solà 7.4.1, eq. 287), in place: only the attitude rows and columns
+    change (3×3 products by hand: a BLAS call costs more than the arithmetic)."""
+    g = _skew(0.5 * dx[6:9])
+    for i in range(3):
+        for j in range(3):
+            g[i, j] = (1.0 if i == j else 0.0) - g[i, j]
+    n = P.shape[0]
+    col = np.empty(3)
+    for c in range(n):  # rows: G P
+        for i in range(3):
+            col[i] = g[i, 0] * P[6, c] + g[i, 1] * P[7, c] + g[i, 2] * P[8, c]
+        for i in range(3):
+            P[6 + i, c] = col[i]
+    for row in range(n):  # columns: (G P) Gᵀ
+        for j in range(3):
+            col[j] = P[row, 6] * g[j, 0] + P[row, 7] * g[j, 1] + P[row, 8] * g[j, 2]
+        for j in range(3):
+            P[row, 6 + j] = col[j]
 
 
 @njit(cache=True)
@@ -151,17 +198,13 @@ def _joseph_update(P, PHt, S, innov, H, R):  # type: ignore[no-untyped-def]
     dx = K @ innov
     ikh = np.eye(P.shape[0]) - K @ H
     P_new = ikh @ P @ ikh.T + K @ R @ K.T
-    # Reset Jacobian of the local attitude error (Solà 7.4.1, eq. 287), applied to the
-    # attitude rows and columns only, which is all it changes.
-    g = np.eye(3) - _skew(0.5 * dx[6:9])
-    P_new[6:9, :] = g @ np.ascontiguousarray(P_new[6:9, :])
-    P_new[:, 6:9] = np.ascontiguousarray(P_new[:, 6:9]) @ np.ascontiguousarray(g.T)
+    _reset_attitude_error(P_new, dx)
     P[:, :] = 0.5 * (P_new + P_new.T)
     return dx
 
 
 @njit(cache=True)
-def _imu_predict(pos, vel, q, P, F, gyro, accel, prev_gyro, prev_accel, bg, ba, dt_total,
+def _imu_predict(pos, vel, q, P, work, gyro, accel, prev_gyro, prev_accel, bg, ba, dt_total,
                  q_rate, offsets, taus):  # type: ignore[no-untyped-def]  # fmt: skip
     """``Ekf._imu``'s prediction, in one call: the trapezoidal average of two point samples
     over the interval between them, ``_propagate`` in steps of at most _MAX_PREDICT_STEP_S,
@@ -175,7 +218,7 @@ def _imu_predict(pos, vel, q, P, F, gyro, accel, prev_gyro, prev_accel, bg, ba, 
     steps = max(1, math.ceil(dt_total / _MAX_PREDICT_STEP_S))
     dt = dt_total / steps
     for _ in range(steps):
-        q = _propagate(pos, vel, q, P, F, w, a, dt, q_rate)
+        q = _propagate(pos, vel, q, P, work, w, a, dt, q_rate)
     for row in range(3):
         tau = taus[row]
         decay = 0.0 if tau <= 0.0 else math.exp(-dt_total / tau)
@@ -187,10 +230,10 @@ def _imu_predict(pos, vel, q, P, F, gyro, accel, prev_gyro, prev_accel, bg, ba, 
 @njit(cache=True)
 def _imu_step(f, gyro, accel, prev_gyro, prev_accel, dt_total):  # type: ignore[no-untyped-def]
     """On the filter buffer ``f``: ``gyro`` added into the gyro sum, then ``_imu_predict``."""
-    pos, vel, q, bg, ba, gyro_sum, _, taus, offsets, q_rate, P, F = _views(f)
+    pos, vel, q, bg, ba, gyro_sum, _, taus, offsets, q_rate, P, work = _views(f)
     for k in range(3):
         gyro_sum[k] += gyro[k]
-    q_new = _imu_predict(pos, vel, q, P, F, gyro, accel, prev_gyro, prev_accel, bg, ba,
+    q_new = _imu_predict(pos, vel, q, P, work, gyro, accel, prev_gyro, prev_accel, bg, ba,
                          dt_total, q_rate, offsets, taus)  # fmt: skip
     for k in range(4):
         q[k] = q_new[k]
@@ -240,7 +283,10 @@ def _scalar_correct(f, h, r, innov, gate2):  # type: ignore[no-untyped-def]
     (accepted, baro-offset correction, normalised innovation squared)."""
     pos, vel, q, bg, ba, _, _, _, _, _, P, _ = _views(f)
     n = P.shape[0]
-    ph = P @ h
+    ph = np.zeros(n)
+    for i in range(n):
+        for j in range(n):
+            ph[i] += P[i, j] * h[j]
     s = r
     for i in range(n):
         s += h[i] * ph[i]
@@ -253,9 +299,7 @@ def _scalar_correct(f, h, r, innov, gate2):  # type: ignore[no-untyped-def]
     for i in range(n):
         for j in range(n):
             P_new[i, j] = P[i, j] - k[i] * ph[j] - ph[i] * k[j] + s * k[i] * k[j]
-    g = np.eye(3) - _skew(0.5 * dx[6:9])
-    P_new[6:9, :] = g @ np.ascontiguousarray(P_new[6:9, :])
-    P_new[:, 6:9] = np.ascontiguousarray(P_new[:, 6:9]) @ np.ascontiguousarray(g.T)
+    _reset_attitude_error(P_new, dx)
     for i in range(n):
         for j in range(n):
             P[i, j] = 0.5 * (P_new[i, j] + P_new[j, i])
@@ -495,11 +539,10 @@ class Ekf:
         (
             self.pos_ned_m, self.vel_ned_mps, self.q_frd_to_ned, self.gyro_bias_frd_radps,
             self.accel_bias_frd_mps2, self._gyro_sum, self._rate_out, self._taus,
-            self._offsets, self._q_rate, self.P, self._F,
+            self._offsets, self._q_rate, self.P, _,
         ) = _views(self._filter)  # fmt: skip
         self.q_frd_to_ned[0] = 1.0
         self.P[:, :] = np.eye(N_ERR)
-        self._F[:, :] = np.eye(N_ERR)
         self.baro_bias_m = 0.0
         self._baro_bias_known = False
         # ``_q_rate``: process noise per second, and ``_taus``: output_tau_*, of these params.
