@@ -140,11 +140,28 @@ class LocustFCN(nn.Module):
         """
         from torch.nn.utils.fusion import fuse_conv_bn_eval
 
-        out = LocustFCN().eval()
+        out = type(self)().eval()
         out.load_state_dict(self.state_dict())
         out.conv3 = fuse_conv_bn_eval(out.conv3, out.bn3)
         out.bn3 = nn.Identity()  # type: ignore[assignment]
         return out
+
+
+class LocustFCNStem(LocustFCN):
+    """``LocustFCN`` with a full-resolution stem: ``conv0`` (3×3, 16 filters, ReLU, no pool,
+    no batch norm) before ``conv1``, which becomes 16→24. Two 3×3 layers see each pixel
+    before the first pool (a 5×5 field), for the 1–2 px details that tell a solitarious
+    adult from a twig (docs/detection.md); about twice the FCN's multiply-adds per tile.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.conv0 = nn.Conv2d(3, 16, kernel_size=3, padding=1)
+        self.conv1 = nn.Conv2d(16, 24, kernel_size=3, padding=1)
+
+    def score_map(self, x: torch.Tensor) -> torch.Tensor:
+        """Locust scores (N, 1, H/4, W/4): the stem, then ``LocustFCN``'s layers."""
+        return super().score_map(torch.relu(self.conv0(x)))
 
 
 @dataclass(frozen=True)
@@ -161,6 +178,7 @@ class Architecture:
 ARCHITECTURE_CLASSES: dict[str, type[nn.Module]] = {
     "thesis_cnn": ThesisCNN,
     "locust_fcn": LocustFCN,
+    "locust_fcn_stem": LocustFCNStem,
 }
 ARCHITECTURES: dict[str, Architecture] = {
     "thesis_cnn": Architecture(
@@ -171,6 +189,11 @@ ARCHITECTURES: dict[str, Architecture] = {
         "locust_fcn",
         "conv3x3(24)-maxpool2-bn-relu-conv3x3(32)-maxpool2-bn-relu-conv3x3(32)-bn-relu-"
         "conv1x1(1)-lsepool(r=4)",
+    ),
+    "locust_fcn_stem": Architecture(
+        "locust_fcn_stem",
+        "conv3x3(16)-relu-conv3x3(24)-maxpool2-bn-relu-conv3x3(32)-maxpool2-bn-relu-"
+        "conv3x3(32)-bn-relu-conv1x1(1)-lsepool(r=4)",
     ),
 }
 
@@ -188,7 +211,9 @@ def multiply_adds_per_tile(model: nn.Module, input_px: int = INPUT_PX) -> dict[s
     """Multiply-adds of one forward pass, per layer and in total (convolutions and dense)."""
     counts: dict[str, int] = {}
     side = input_px
-    for name, module in model.named_children():
+    # A stem (conv0, full resolution, no pool) runs first whatever its place among the children.
+    children = sorted(model.named_children(), key=lambda child: child[0] != "conv0")
+    for name, module in children:
         if isinstance(module, nn.Conv2d):
             kh, kw = module.kernel_size
             counts[name] = side * side * module.out_channels * module.in_channels * kh * kw

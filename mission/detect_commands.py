@@ -27,16 +27,20 @@ TRAIN_SEED = 1
 #: Tiles, epochs and draws per epoch of a solitarious positive tile (its sampling weight;
 #: 3 with a full-resolution first stage lost accuracy, docs/detection.md) of each
 #: architecture's shipped weights (their .json records the rest).
-TRAIN_RECIPES = {"thesis_cnn": (3000, 16, 1), "locust_fcn": (8000, 6, 1)}
+TRAIN_RECIPES = {
+    "thesis_cnn": (3000, 16, 1),
+    "locust_fcn": (8000, 6, 1),
+    "locust_fcn_stem": (8000, 6, 1),
+}
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Add these subcommands to the ``mission`` parser."""
     p = subparsers.add_parser("train", help="train the locust CNN on rendered tiles")
     p.add_argument("--seed", type=seed, default=TRAIN_SEED, help="tile generator seed")
-    p.add_argument("--count", type=int, help="tiles to render (3000 thesis_cnn, 8000 locust_fcn)")
+    p.add_argument("--count", type=int, help="tiles to render (3000 thesis_cnn, 8000 the FCNs)")
     p.add_argument("--architecture", default="thesis_cnn", choices=sorted(ARCHITECTURE_NAMES))
-    p.add_argument("--epochs", type=int, help="16 thesis_cnn, 6 locust_fcn")
+    p.add_argument("--epochs", type=int, help="16 thesis_cnn, 6 the FCNs")
     p.add_argument("--solitary-repeat", type=int, help="draws per epoch of a solitarious "
                    "positive tile (default 1)")  # fmt: skip
     p.add_argument("--solitary-count", type=int, default=0, help="more training tiles "

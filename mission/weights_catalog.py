@@ -16,7 +16,7 @@ THESIS_WEIGHTS = WEIGHTS_DIR / "thesis_cnn.pt"
 #: the bands and swarms of JPEG survey frames the thesis CNN missed (docs/detection.md).
 DEFAULT_WEIGHTS = WEIGHTS_DIR / "locust_fcn.pt"
 #: Names of the networks ``mission.cnn`` builds.
-ARCHITECTURE_NAMES = ("thesis_cnn", "locust_fcn")
+ARCHITECTURE_NAMES = ("thesis_cnn", "locust_fcn", "locust_fcn_stem")
 #: How many of the square's symmetries ``Classifier.predict_tiles`` may average over: the
 #: identity; with the half turn; the four quarter turns; and their mirror images too.
 SYMMETRIES = (1, 2, 4, 8)

@@ -74,6 +74,20 @@ def test_multiply_adds_match_the_brief():
     assert macs["fc1"] == 32768 * 128
 
 
+def test_fcn_stem_runs_conv0_at_full_resolution_and_fuses():
+    torch.manual_seed(2)
+    model = build_model("locust_fcn_stem")
+    macs = multiply_adds_per_tile(model)
+    assert macs["conv0"] == 128 * 128 * 16 * 27 and macs["conv1"] == 128 * 128 * 24 * 144
+    assert macs["total"] == 101_482_496
+    model.train()(torch.randn(8, 3, INPUT_PX, INPUT_PX))  # batch-norm statistics not trivial
+    model.eval()
+    x = torch.randn(3, 3, INPUT_PX, INPUT_PX)
+    with torch.no_grad():
+        assert model.score_map(x).shape == (3, 1, INPUT_PX // 4, INPUT_PX // 4)
+        assert torch.allclose(model.fused()(x), model(x), atol=1e-5)
+
+
 def test_pooling_before_relu_is_the_thesis_order():
     torch.manual_seed(3)
     model = ThesisCNN().eval()
@@ -165,7 +179,7 @@ def test_channels_last_pool_is_max_pool2d():
     assert torch.equal(max_pool2(odd), torch.max_pool2d(odd, 2))
 
 
-@pytest.mark.parametrize("architecture", ["thesis_cnn", "locust_fcn"])
+@pytest.mark.parametrize("architecture", ["thesis_cnn", "locust_fcn", "locust_fcn_stem"])
 def test_chunked_inference_gives_the_training_function(architecture):
     torch.manual_seed(5)
     model = build_model(architecture).eval().to(memory_format=torch.channels_last)
