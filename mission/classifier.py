@@ -224,7 +224,7 @@ class Classifier:
 
     @classmethod
     def load(cls, weights_path: str | os.PathLike[str] | None = None) -> Classifier:
-        """Load and check a weights file (default: ``DEFAULT_WEIGHTS``, the FCN's)."""
+        """Load and check a weights file (default: ``DEFAULT_WEIGHTS``)."""
         path = Path(weights_path) if weights_path is not None else DEFAULT_WEIGHTS
         if not path.is_file():
             raise WeightsError(f"{path}: weights file missing")

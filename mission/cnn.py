@@ -164,6 +164,21 @@ class LocustFCNStem(LocustFCN):
         return super().score_map(torch.relu(self.conv0(x)))
 
 
+class LocustFCNCount(LocustFCNStem):
+    """``LocustFCNStem`` whose tile score is the mean of its ``TOP_CELLS`` highest cells, not
+    a smooth maximum: a tile is positive when it holds three or more counting insects (the
+    label rule, docs/world.md), and a lone twig that looks like an adult lifts one cell.
+    """
+
+    TOP_CELLS = 4
+
+    @classmethod
+    def pool(cls, score_map: torch.Tensor) -> torch.Tensor:
+        """Tile logits (N, 2): ``[0, mean of the top cells]``."""
+        top = torch.topk(score_map.flatten(1), cls.TOP_CELLS, dim=1).values.mean(1, keepdim=True)
+        return torch.cat([torch.zeros_like(top), top], dim=1)
+
+
 @dataclass(frozen=True)
 class Architecture:
     """A named network the weights files may hold."""
@@ -179,6 +194,7 @@ ARCHITECTURE_CLASSES: dict[str, type[nn.Module]] = {
     "thesis_cnn": ThesisCNN,
     "locust_fcn": LocustFCN,
     "locust_fcn_stem": LocustFCNStem,
+    "locust_fcn_count": LocustFCNCount,
 }
 ARCHITECTURES: dict[str, Architecture] = {
     "thesis_cnn": Architecture(
@@ -194,6 +210,11 @@ ARCHITECTURES: dict[str, Architecture] = {
         "locust_fcn_stem",
         "conv3x3(16)-relu-conv3x3(24)-maxpool2-bn-relu-conv3x3(32)-maxpool2-bn-relu-"
         "conv3x3(32)-bn-relu-conv1x1(1)-lsepool(r=4)",
+    ),
+    "locust_fcn_count": Architecture(
+        "locust_fcn_count",
+        "conv3x3(16)-relu-conv3x3(24)-maxpool2-bn-relu-conv3x3(32)-maxpool2-bn-relu-"
+        "conv3x3(32)-bn-relu-conv1x1(1)-top4meanpool",
     ),
 }
 

@@ -31,6 +31,7 @@ TRAIN_RECIPES = {
     "thesis_cnn": (3000, 16, 1),
     "locust_fcn": (8000, 6, 1),
     "locust_fcn_stem": (8000, 6, 1),
+    "locust_fcn_count": (8000, 6, 1),
 }
 
 

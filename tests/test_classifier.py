@@ -11,11 +11,16 @@ import torch
 from mission.classifier import Classifier, load_image, resize_to_input
 from mission.cnn import ARCHITECTURES, ThesisCNN
 from mission.errors import CnnError, ImageError, WeightsError
-from mission.weights_catalog import ARCHITECTURE_NAMES, DEFAULT_WEIGHTS, THESIS_WEIGHTS
+from mission.weights_catalog import (
+    ARCHITECTURE_NAMES,
+    DEFAULT_WEIGHTS,
+    FCN_WEIGHTS,
+    THESIS_WEIGHTS,
+)
 from sitl.world import render_tiles
 
 
-@pytest.fixture(scope="module", params=["thesis_cnn", "locust_fcn"])
+@pytest.fixture(scope="module", params=["thesis_cnn", "locust_fcn", "locust_fcn_count"])
 def shipped(request):
     return Classifier.load(THESIS_WEIGHTS.with_name(request.param + ".pt"))
 
@@ -26,7 +31,7 @@ def held_out():
     return render_tiles(4242, 96)
 
 
-@pytest.mark.parametrize("weights", [THESIS_WEIGHTS, DEFAULT_WEIGHTS])
+@pytest.mark.parametrize("weights", [THESIS_WEIGHTS, FCN_WEIGHTS, DEFAULT_WEIGHTS])
 def test_shipped_weights_are_small_and_described(weights):
     assert weights.stat().st_size < 10e6
     meta = json.loads(weights.with_suffix(".json").read_text())
@@ -44,7 +49,11 @@ def test_shipped_weights_are_small_and_described(weights):
     loaded = Classifier.load(weights)
     assert (
         type(loaded.model).__name__
-        == {"thesis_cnn": "ThesisCNN", "locust_fcn": "LocustFCN"}[weights.stem]
+        == {
+            "thesis_cnn": "ThesisCNN",
+            "locust_fcn": "LocustFCN",
+            "locust_fcn_count": "LocustFCNCount",
+        }[weights.stem]
     )
 
 

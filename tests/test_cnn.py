@@ -88,6 +88,22 @@ def test_fcn_stem_runs_conv0_at_full_resolution_and_fuses():
         assert torch.allclose(model.fused()(x), model(x), atol=1e-5)
 
 
+def test_fcn_count_scores_a_tile_by_its_four_highest_cells():
+    torch.manual_seed(4)
+    model = build_model("locust_fcn_count").eval()
+    x = torch.randn(3, 3, INPUT_PX, INPUT_PX)
+    with torch.no_grad():
+        cells = model.score_map(x).flatten(1)
+        want = cells.sort(dim=1, descending=True).values[:, :4].mean(1)
+        logits = model(x)
+    assert torch.allclose(logits[:, 1], want, atol=1e-6) and torch.all(logits[:, 0] == 0)
+    one = torch.full((1, 1, 32, 32), -5.0)
+    one[0, 0, 3, 3] = 5.0  # one strong cell (a lone twig) against four
+    four = one.clone()
+    four[0, 0, 10:12, 10:12] = 5.0
+    assert model.pool(one)[0, 1] < 0 < model.pool(four)[0, 1]
+
+
 def test_pooling_before_relu_is_the_thesis_order():
     torch.manual_seed(3)
     model = ThesisCNN().eval()
@@ -179,7 +195,9 @@ def test_channels_last_pool_is_max_pool2d():
     assert torch.equal(max_pool2(odd), torch.max_pool2d(odd, 2))
 
 
-@pytest.mark.parametrize("architecture", ["thesis_cnn", "locust_fcn", "locust_fcn_stem"])
+@pytest.mark.parametrize(
+    "architecture", ["thesis_cnn", "locust_fcn", "locust_fcn_stem", "locust_fcn_count"]
+)
 def test_chunked_inference_gives_the_training_function(architecture):
     torch.manual_seed(5)
     model = build_model(architecture).eval().to(memory_format=torch.channels_last)
