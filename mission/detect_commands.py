@@ -11,6 +11,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -24,14 +25,27 @@ from mission.weights_catalog import ARCHITECTURE_NAMES, DEFAULT_WEIGHTS, SYMMETR
 
 #: Training data defaults of the shipped weights (seeds disjoint from the benchmark's).
 TRAIN_SEED = 1
-#: Tiles, epochs and draws per epoch of a solitarious positive tile (its sampling weight;
-#: 3 with a full-resolution first stage lost accuracy, docs/detection.md) of each
-#: architecture's shipped weights (their .json records the rest).
+
+
+@dataclass(frozen=True)
+class TrainRecipe:
+    """How an architecture's shipped weights were trained (their .json records the rest):
+    tiles, epochs, draws per epoch of a solitarious positive tile (its sampling weight; 3
+    with a full-resolution first stage lost accuracy, docs/detection.md), and the extra
+    tiles aimed at solitarious patches with their share of positives."""
+
+    count: int
+    epochs: int
+    solitary_repeat: int = 1
+    solitary_count: int = 0
+    solitary_positive_fraction: float = 1.0
+
+
 TRAIN_RECIPES = {
-    "thesis_cnn": (3000, 16, 1),
-    "locust_fcn": (8000, 6, 1),
-    "locust_fcn_stem": (8000, 6, 1),
-    "locust_fcn_count": (8000, 6, 1),
+    "thesis_cnn": TrainRecipe(3000, 16),
+    "locust_fcn": TrainRecipe(8000, 6),
+    "locust_fcn_stem": TrainRecipe(8000, 6),
+    "locust_fcn_count": TrainRecipe(8000, 6, solitary_count=6000, solitary_positive_fraction=0.25),
 }
 
 
@@ -44,11 +58,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--epochs", type=int, help="16 thesis_cnn, 6 the FCNs")
     p.add_argument("--solitary-repeat", type=int, help="draws per epoch of a solitarious "
                    "positive tile (default 1)")  # fmt: skip
-    p.add_argument("--solitary-count", type=int, default=0, help="more training tiles "
-                   "(training split only) whose positives are aimed at solitarious patches, "
-                   "from worlds of their own (render_tiles aim_phase; default 0)")  # fmt: skip
-    p.add_argument("--solitary-positive-fraction", type=float, default=1.0,
-                   help="share of positives among those tiles (default 1)")  # fmt: skip
+    p.add_argument("--solitary-count", type=int, help="more training tiles (training split "
+                   "only) whose positives are aimed at solitarious patches, from worlds of "
+                   "their own (render_tiles aim_phase; 6000 locust_fcn_count, else 0)")  # fmt: skip
+    p.add_argument("--solitary-positive-fraction", type=float, help="share of positives "
+                   "among those tiles (0.25 locust_fcn_count, else 1)")  # fmt: skip
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
     p.add_argument("--torch-seed", type=seed, default=0)
@@ -128,15 +142,15 @@ def _train(args: argparse.Namespace) -> int:
     )
 
     name = args.name or args.architecture
-    count, epochs, repeat = TRAIN_RECIPES.get(args.architecture, TRAIN_RECIPES["thesis_cnn"])
-    args.count = count if args.count is None else args.count
-    args.epochs = epochs if args.epochs is None else args.epochs
-    repeat = repeat if args.solitary_repeat is None else args.solitary_repeat
+    recipe = TRAIN_RECIPES.get(args.architecture, TRAIN_RECIPES["thesis_cnn"])
+    for option in fields(recipe):  # what the command line leaves out, the recipe says
+        if getattr(args, option.name) is None:
+            setattr(args, option.name, getattr(recipe, option.name))
     try:
         config = TrainConfig(architecture=args.architecture, epochs=args.epochs,
-                             batch_size=args.batch_size,
-                             learning_rate=args.lr, torch_seed=args.torch_seed,
-                             threads=args.threads, solitary_repeat=repeat)  # fmt: skip
+                             batch_size=args.batch_size, learning_rate=args.lr,
+                             torch_seed=args.torch_seed, threads=args.threads,
+                             solitary_repeat=args.solitary_repeat)  # fmt: skip
         if args.count < 10:
             raise CnnError(f"--count must be at least 10, got {args.count}")
         if args.solitary_count < 0:
@@ -173,6 +187,7 @@ def _train(args: argparse.Namespace) -> int:
             extra = (more.images, more.labels, more.insect_map)
         render_s = time.perf_counter() - started
         solitary = (tiles.labels == 1) & (tiles.phase == "solitary")
+        repeat = args.solitary_repeat
         repeats = np.where(solitary, repeat, 1) if repeat > 1 else None
         result = train(tiles.images, tiles.labels, config, progress=not args.no_progress,
                        insect_maps=tiles.insect_map, repeats=repeats, extra=extra,

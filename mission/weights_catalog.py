@@ -13,8 +13,8 @@ WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 #: The thesis CNN's shipped weights (§5.5.3), benchmarked side by side with the default.
 THESIS_WEIGHTS = WEIGHTS_DIR / "thesis_cnn.pt"
 #: The weights loaded when no path is given: the fully convolutional network with a
-#: full-resolution stem and a counting tile score, trained with extra solitarious tiles, the
-#: best on every tile and survey figure but geolocation (docs/detection.md).
+#: full-resolution stem and a counting tile score, trained with extra solitarious tiles
+#: (better on every tile figure than the previous default; docs/detection.md).
 DEFAULT_WEIGHTS = WEIGHTS_DIR / "locust_fcn_count.pt"
 #: The previous default (a smooth maximum over its score map), kept for comparison.
 FCN_WEIGHTS = WEIGHTS_DIR / "locust_fcn.pt"

@@ -142,6 +142,22 @@ def test_train_adds_solitarious_tiles_to_the_training_split_only(capsys, tmp_pat
         assert code == 1 and bad[0] in err and "rendering" not in err
 
 
+def test_each_shipped_fcn_records_its_training_recipe():
+    """``mission train --architecture NAME`` with no other option trains as the shipped
+    weights of NAME were (their metadata says how)."""
+    from mission.detect_commands import TRAIN_RECIPES
+    from mission.weights_catalog import WEIGHTS_DIR
+
+    for name in ("locust_fcn", "locust_fcn_count"):
+        training = json.loads((WEIGHTS_DIR / f"{name}.json").read_text())["training"]
+        recipe, data = TRAIN_RECIPES[name], training["data"]
+        assert (data["count"], training["config"]["epochs"]) == (recipe.count, recipe.epochs)
+        assert training["config"].get("solitary_repeat", 1) == recipe.solitary_repeat
+        extra = data.get("solitary_tiles", {"count": 0, "positive_fraction_asked": 1.0})
+        assert extra["count"] == recipe.solitary_count
+        assert extra["positive_fraction_asked"] == recipe.solitary_positive_fraction
+
+
 def test_train_renders_through_the_camera_asked_for_and_records_it(capsys, tmp_path, monkeypatch):
     import sitl.world
 
