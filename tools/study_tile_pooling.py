@@ -23,6 +23,7 @@ import torch
 
 from mission.classifier import Classifier, tiles_to_tensor
 from mission.cnn import LocustFCN
+from mission.errors import WeightsError
 from mission.training import jpeg_round_trip
 from sitl.world.capture import JPEG_QUALITY
 from sitl.world.tiles import render_tiles
@@ -62,6 +63,11 @@ def choose(raw: np.ndarray, jpeg: np.ndarray, y: np.ndarray, fp_max: float) -> f
     return best_t
 
 
+def _share(found: np.ndarray) -> float | None:
+    """The share of True in ``found``; None for none at all (no such tiles)."""
+    return float(found.mean()) if found.size else None
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--weights", type=Path, default=None)
@@ -69,7 +75,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--tiles", type=int, default=2000)
     parser.add_argument("--fp-max", type=float, default=0.006)
     args = parser.parse_args(argv)
-    classifier = Classifier.load(args.weights)
+    if args.tiles < 100:
+        parser.error(f"--tiles must be at least 100, got {args.tiles}")
+    if not 0.0 < args.fp_max < 1.0:
+        parser.error(f"--fp-max must be in (0, 1), got {args.fp_max}")
+    try:
+        classifier = Classifier.load(args.weights)
+    except WeightsError as exc:
+        raise SystemExit(f"--weights: {exc}") from None
     if not hasattr(classifier.model, "score_map"):
         raise SystemExit(f"{classifier.source}: the network has no score map to pool")
     scores: dict[str, dict[str, np.ndarray]] = {}
@@ -96,8 +109,8 @@ def main(argv: list[str] | None = None) -> None:
             "tile_accuracy_jpeg": float((jpeg == yt).mean()),
             "fp_rate": float(raw[~yt].mean()),
             "fp_rate_jpeg": float(jpeg[~yt].mean()),
-            "solitary_adult_recall": float(raw[solitary & (test.stage == "adult")].mean()),
-            "solitary_hopper_recall": float(raw[solitary & (test.stage == "hopper")].mean()),
+            "solitary_adult_recall": _share(raw[solitary & (test.stage == "adult")]),
+            "solitary_hopper_recall": _share(raw[solitary & (test.stage == "hopper")]),
         }
         r = results[pool]
         print(f"{pool:5s} threshold {t:+.3f}: tile accuracy {r['tile_accuracy']:.2%} raw, "
