@@ -122,7 +122,7 @@ def _propagate(pos, vel, q, P, work, w, a, dt, q_rate):  # type: ignore[no-untyp
 
     F P Fᵀ by F's blocks: F is the identity but for dt I (pos←vel), -R[a]x dt (vel←att),
     -R dt (vel←accel bias), I - [w]x dt (att←att) and -dt I (att←gyro bias), so the
-    product takes a sixth of a dense one's multiply-adds (and no BLAS call)."""
+    product takes an eighth of a dense one's multiply-adds (and no BLAS call)."""
     r = quat_to_dcm(q)
     sa = _skew(a)
     va = np.empty((3, 3))  # vel←att: -R [a]x dt
