@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import nn
@@ -229,18 +230,34 @@ def build_model(architecture: str = "thesis_cnn") -> nn.Module:
 
 
 def multiply_adds_per_tile(model: nn.Module, input_px: int = INPUT_PX) -> dict[str, int]:
-    """Multiply-adds of one forward pass, per layer and in total (convolutions and dense)."""
+    """Multiply-adds of one forward pass, per layer in the order they run and in total
+    (convolutions at the size of the map each one writes, and dense layers)."""
     counts: dict[str, int] = {}
-    side = input_px
-    # A stem (conv0, full resolution, no pool) runs first whatever its place among the children.
-    children = sorted(model.named_children(), key=lambda child: child[0] != "conv0")
-    for name, module in children:
-        if isinstance(module, nn.Conv2d):
-            kh, kw = module.kernel_size
-            counts[name] = side * side * module.out_channels * module.in_channels * kh * kw
-            if name in ("conv1", "conv2"):
-                side //= 2  # the first two convs of both networks are followed by a 2×2 pool
-        elif isinstance(module, nn.Linear):
-            counts[name] = module.in_features * module.out_features
+
+    def count(name: str) -> Callable[[nn.Module, Any, torch.Tensor], None]:
+        def hook(module: nn.Module, _: Any, out: torch.Tensor) -> None:
+            if isinstance(module, nn.Conv2d):
+                kh, kw = module.kernel_size
+                per_out = module.in_channels * kh * kw // module.groups
+                counts[name] = out.shape[2] * out.shape[3] * module.out_channels * per_out
+            else:
+                assert isinstance(module, nn.Linear)
+                counts[name] = module.in_features * module.out_features
+
+        return hook
+
+    hooks = [
+        module.register_forward_hook(count(name))
+        for name, module in model.named_modules()
+        if isinstance(module, nn.Conv2d | nn.Linear)
+    ]
+    training = model.training
+    try:
+        with torch.no_grad():
+            model.eval()(torch.zeros(1, 3, input_px, input_px))
+    finally:
+        model.train(training)
+        for hook in hooks:
+            hook.remove()
     counts["total"] = sum(counts.values())
     return counts

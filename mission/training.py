@@ -142,17 +142,19 @@ def confusion_metrics(confusion: np.ndarray) -> dict[str, Any]:
     }
 
 
-def check_dataset(images: Any, labels: Any) -> None:
+def check_dataset(images: Any, labels: Any, what: str = "training") -> None:
+    """Uint8 tiles (N, 128, 128, 3) with one label in {0, 1} each; both classes unless
+    ``what`` names a set added to others (``train``'s ``extra``)."""
     if not isinstance(images, np.ndarray) or images.dtype != np.uint8:
-        raise CnnError("training images: expected a uint8 numpy array")
+        raise CnnError(f"{what} images: expected a uint8 numpy array")
     if images.ndim != 4 or images.shape[1:] != (INPUT_PX, INPUT_PX, 3):
         raise CnnError(
-            f"training images: expected (N, {INPUT_PX}, {INPUT_PX}, 3), got {images.shape}"
+            f"{what} images: expected (N, {INPUT_PX}, {INPUT_PX}, 3), got {images.shape}"
         )
     labels = np.asarray(labels)
     if labels.shape != (len(images),) or not np.isin(labels, (0, 1)).all():
-        raise CnnError("training labels: expected one label in {0, 1} per image")
-    if len(np.unique(labels)) < 2:
+        raise CnnError(f"{what} labels: expected one label in {{0, 1}} per image")
+    if what == "training" and len(np.unique(labels)) < 2:
         raise CnnError("training labels: both classes must be present")
 
 
@@ -306,17 +308,14 @@ def train(
     n_extra = 0
     if extra is not None:
         x_extra, y_extra, m_extra = extra
-        if not isinstance(x_extra, np.ndarray) or x_extra.shape[1:] != images.shape[1:]:
-            raise CnnError("extra training images: expected the shape of the others' tiles")
+        check_dataset(x_extra, y_extra, "extra training")
         y_extra = np.asarray(y_extra, dtype=np.int64)
-        if y_extra.shape != (len(x_extra),) or not np.isin(y_extra, (0, 1)).all():
-            raise CnnError("extra training labels: expected one label in {0, 1} per image")
         if (m_extra is None) != (m_train is None):
             raise CnnError("extra training tiles: insect maps for both sets or for neither")
         if m_extra is not None:
             check_insect_maps(m_extra, len(x_extra))
             m_train = np.concatenate([m_train, m_extra])  # type: ignore[list-item]
-        x_train = np.concatenate([x_train, x_extra.astype(np.uint8, copy=False)])
+        x_train = np.concatenate([x_train, x_extra])
         y_train = np.concatenate([y_train, y_extra])
         n_extra = len(x_extra)
     draws = None

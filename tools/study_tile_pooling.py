@@ -46,8 +46,7 @@ def score_maps(classifier: Classifier, images: np.ndarray) -> np.ndarray:
 
 def pooled(cells: np.ndarray) -> dict[str, np.ndarray]:
     """Each pool's tile score of score-map cells (N, cells)."""
-    r = LocustFCN.LSE_SHARPNESS
-    lse = (np.logaddexp.reduce(r * cells, axis=1) - math.log(cells.shape[1])) / r
+    lse = LocustFCN.pool(torch.from_numpy(cells))[:, 1].double().numpy()  # as the FCNs train
     ranked = -np.sort(-cells, axis=1)
     return {"lse": lse, **{f"top{k}": ranked[:, :k].mean(1) for k in TOP_K}}
 

@@ -105,6 +105,16 @@ def _skew(v: np.ndarray) -> np.ndarray:
     return m
 
 
+@njit(cache=True, inline="always")
+def _identity_minus_skew(v: np.ndarray) -> np.ndarray:
+    """I - [v]x, filled in place."""
+    m = _skew(v)
+    for i in range(3):
+        for j in range(3):
+            m[i, j] = (1.0 if i == j else 0.0) - m[i, j]
+    return m
+
+
 @njit(cache=True)
 def _quat_exp(rotvec: np.ndarray) -> np.ndarray:
     """Quaternion of the rotation vector ``rotvec`` (Solà 101)."""
@@ -127,7 +137,7 @@ def _propagate(pos, vel, q, P, work, w, a, dt, q_rate):  # type: ignore[no-untyp
     sa = _skew(a)
     va = np.empty((3, 3))  # vel←att: -R [a]x dt
     vb = np.empty((3, 3))  # vel←accel bias: -R dt
-    aa = _skew(w)  # att←att: I - [w]x dt
+    aa = _identity_minus_skew(w * dt)  # att←att: I - [w]x dt
     for i in range(3):
         acc = r[i, 0] * a[0] + r[i, 1] * a[1] + r[i, 2] * a[2]  # (R a)_i, in the world
         if i == 2:
@@ -137,7 +147,6 @@ def _propagate(pos, vel, q, P, work, w, a, dt, q_rate):  # type: ignore[no-untyp
         for j in range(3):
             va[i, j] = -dt * (r[i, 0] * sa[0, j] + r[i, 1] * sa[1, j] + r[i, 2] * sa[2, j])
             vb[i, j] = -dt * r[i, j]
-            aa[i, j] = (1.0 if i == j else 0.0) - aa[i, j] * dt
     q_new = quat_multiply(q, _quat_exp(w * dt))
     q_new /= math.sqrt(q_new[0] ** 2 + q_new[1] ** 2 + q_new[2] ** 2 + q_new[3] ** 2)
 
@@ -172,10 +181,7 @@ def _reset_attitude_error(P, dx):  # type: ignore[no-untyped-def]
     """G P Gᵀ with the reset Jacobian of the local attitude error G = I - [½ δθ]x on the
     attitude block (Solà 7.4.1, eq. 287), in place: only the attitude rows and columns
     change (3×3 products by hand: a BLAS call costs more than the arithmetic)."""
-    g = _skew(0.5 * dx[6:9])
-    for i in range(3):
-        for j in range(3):
-            g[i, j] = (1.0 if i == j else 0.0) - g[i, j]
+    g = _identity_minus_skew(0.5 * dx[6:9])
     n = P.shape[0]
     col = np.empty(3)
     for c in range(n):  # rows: G P
